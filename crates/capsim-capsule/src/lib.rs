@@ -24,7 +24,7 @@
 
 use capsim_ibm::{
     advect_markers, clear_spread, indicator::Indicator, markers_outside, spread, FluidVelocity,
-    IbmError, IbmParams, Integrator, Scratch,
+    IbmError, IbmParams, Scratch,
 };
 use capsim_lattice::{Fluid, FluidConfig, FluidError, Geometry, PulsatileForcing, Real, Shape};
 use capsim_membrane::{
@@ -36,6 +36,9 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 pub mod shear;
+
+pub use capsim_ibm::Integrator;
+pub use capsim_lattice::FluidState;
 
 /// The membrane-side state of a coupled run, borrowed for one step.
 pub struct CoupledState<'a> {
@@ -124,6 +127,49 @@ impl PhaseTimes {
 /// new time (it enters the velocity moment).
 #[allow(clippy::too_many_arguments)]
 pub fn couple_after_fluid_step<T: Real>(
+    state: &mut CoupledState<'_>,
+    fluid: &mut Fluid<T>,
+    membrane: &Membrane,
+    geom: &Geometry,
+    ibm: &IbmParams,
+    integrator: Integrator,
+    uniform_force: [f64; 3],
+    repulsion: Option<&WallRepulsion>,
+    times: &mut PhaseTimes,
+) -> Result<(), CapsuleError> {
+    // The interpolation runs in parallel only on a worker of the fluid's own pool; with one
+    // thread the fluid has no pool and everything runs on the calling thread.
+    match fluid.thread_pool() {
+        Some(pool) if rayon::current_thread_index().is_none() => pool.install(|| {
+            couple_on_this_thread(
+                state,
+                fluid,
+                membrane,
+                geom,
+                ibm,
+                integrator,
+                uniform_force,
+                repulsion,
+                times,
+            )
+        }),
+        _ => couple_on_this_thread(
+            state,
+            fluid,
+            membrane,
+            geom,
+            ibm,
+            integrator,
+            uniform_force,
+            repulsion,
+            times,
+        ),
+    }
+}
+
+/// [`couple_after_fluid_step`] on the current thread (or the current rayon pool).
+#[allow(clippy::too_many_arguments)]
+fn couple_on_this_thread<T: Real>(
     state: &mut CoupledState<'_>,
     fluid: &mut Fluid<T>,
     membrane: &Membrane,
@@ -282,6 +328,12 @@ pub enum CapsuleError {
         /// Allowed range.
         allowed: &'static str,
     },
+    /// A saved state that does not belong to this scene.
+    #[error("cannot restore the saved state: {what}")]
+    StateMismatch {
+        /// What differs.
+        what: String,
+    },
     /// The coupled solution diverged.
     #[error("capsule run diverged at step {step} (γ̇m t = {gamma_t:.4}): {what}. {advice}")]
     Diverged {
@@ -408,9 +460,37 @@ pub struct CapsuleInTube<T: Real> {
     volume0: f64,
     area0: f64,
     steps: u64,
-    last: Option<(f64, f64)>,
+    /// (γ̇m t, r/R) after the last step: the migration crossing is interpolated between steps.
+    last: (f64, f64),
     migration_time: Option<f64>,
+    /// Marker positions at the last indicator update (λ ≠ 1; empty otherwise): what a
+    /// restored state rebuilds the indicator from.
+    indicator_positions: Vec<Vec3>,
     times: PhaseTimes,
+}
+
+/// The dynamic state of a [`CapsuleInTube`]: with the parameters it holds, everything a
+/// restart needs (the FMU state and checkpoints). Restoring it continues bit-identically,
+/// whatever the thread count.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CapsuleState<T: Real> {
+    /// The scene parameters (with the lattice velocity resolved).
+    pub params: CapsuleParams,
+    /// Fluid populations and force field.
+    #[serde(bound = "")]
+    pub fluid: FluidState<T>,
+    /// Membrane markers (lattice units).
+    pub positions: Vec<Vec3>,
+    /// Markers at the last indicator update (empty when λ = 1).
+    pub indicator_positions: Vec<Vec3>,
+    /// Forcing (phase, amplitude and frequency now).
+    pub forcing: PulsatileForcing,
+    /// Lattice steps taken.
+    pub steps: u64,
+    /// (γ̇m t, r/R) after the last step.
+    pub last: (f64, f64),
+    /// Migration time, once crossed.
+    pub migration_time: Option<f64>,
 }
 
 impl<T: Real> CapsuleInTube<T> {
@@ -578,10 +658,12 @@ impl<T: Real> CapsuleInTube<T> {
             volume0,
             area0,
             steps: 0,
-            last: None,
+            last: (0.0, 0.0),
             migration_time: None,
+            indicator_positions: Vec::new(),
             times: PhaseTimes::default(),
         };
+        sim.last = (0.0, sim.r_over_r());
         sim.update_indicator()?;
         Ok(sim)
     }
@@ -654,9 +736,11 @@ impl<T: Real> CapsuleInTube<T> {
 
     fn update_indicator(&mut self) -> Result<(), CapsuleError> {
         if let Some(ind) = self.indicator.as_mut() {
+            self.indicator_positions.clear();
+            self.indicator_positions.extend_from_slice(&self.positions);
             capsim_ibm::indicator::update_indicator(
                 ind,
-                &self.positions,
+                &self.indicator_positions,
                 &self.membrane.mesh.triangles,
                 &self.geom,
             )?;
@@ -716,6 +800,7 @@ impl<T: Real> CapsuleInTube<T> {
             other => other,
         })?;
         self.steps += 1;
+        self.track_migration();
         if self.indicator.is_some()
             && self
                 .steps
@@ -782,7 +867,108 @@ impl<T: Real> CapsuleInTube<T> {
         Ok(())
     }
 
-    /// Observe the capsule now; also updates the migration-time detection.
+    /// Radial position r/R of the centroid now.
+    pub fn r_over_r(&self) -> f64 {
+        let c = self.membrane.moments(&self.positions).centroid;
+        (c.x - self.axis[0]).hypot(c.y - self.axis[1]) / self.units.radius
+    }
+
+    /// Migration detection after every step: the first downward crossing of the threshold,
+    /// interpolated linearly between the two steps around it (so T* is continuous in the
+    /// parameters, not quantized to output intervals).
+    fn track_migration(&mut self) {
+        let (t1, r1) = (self.gamma_t(), self.r_over_r());
+        if self.migration_time.is_none() {
+            let thr = self.params.migration_threshold;
+            let (t0, r0) = self.last;
+            if r0 > thr && r1 <= thr {
+                let w = (r0 - thr) / (r0 - r1);
+                self.migration_time = Some(t0 + w * (t1 - t0));
+            }
+        }
+        self.last = (t1, r1);
+    }
+
+    /// The dynamic state (see [`CapsuleState`]).
+    pub fn save_state(&self) -> CapsuleState<T> {
+        CapsuleState {
+            params: self.params,
+            fluid: self.fluid.save_state(),
+            positions: self.positions.clone(),
+            indicator_positions: self.indicator_positions.clone(),
+            forcing: self.forcing,
+            steps: self.steps,
+            last: self.last,
+            migration_time: self.migration_time,
+        }
+    }
+
+    /// Restore a state saved from a scene with the same parameters (the thread count, the
+    /// pulsation and the check interval may differ: the pulsation is part of the state).
+    pub fn restore_state(&mut self, state: &CapsuleState<T>) -> Result<(), CapsuleError> {
+        let comparable = |p: &CapsuleParams| CapsuleParams {
+            threads: 1,
+            amplitude: 0.0,
+            frequency: 0.0,
+            check_interval: 1,
+            ..*p
+        };
+        if comparable(&state.params) != comparable(&self.params) {
+            return Err(CapsuleError::StateMismatch {
+                what: "the saved state belongs to a scene with other parameters".into(),
+            });
+        }
+        if state.positions.len() != self.positions.len()
+            || !(state.indicator_positions.is_empty()
+                || state.indicator_positions.len() == self.positions.len())
+        {
+            return Err(CapsuleError::StateMismatch {
+                what: format!(
+                    "{} markers saved, the scene has {}",
+                    state.positions.len(),
+                    self.positions.len()
+                ),
+            });
+        }
+        if state.positions.iter().any(|p| !p.is_finite()) {
+            return Err(CapsuleError::StateMismatch {
+                what: "non-finite marker positions".into(),
+            });
+        }
+        self.fluid.restore_state(&state.fluid)?;
+        // The next step clears the restored spread before spreading anew.
+        if let Some(field) = self.fluid.force_field_mut() {
+            capsim_ibm::adopt_spread(field, &mut self.scratch);
+        }
+        self.positions.copy_from_slice(&state.positions);
+        self.forcing = state.forcing;
+        self.steps = state.steps;
+        self.last = state.last;
+        self.migration_time = state.migration_time;
+        if self.indicator.is_some() {
+            let current = std::mem::take(&mut self.positions);
+            self.positions = if state.indicator_positions.is_empty() {
+                current.clone()
+            } else {
+                state.indicator_positions.clone()
+            };
+            self.update_indicator()?;
+            self.positions = current;
+        }
+        Ok(())
+    }
+
+    /// Build the scene of a saved state and restore it, with `threads` worker threads.
+    pub fn from_state(state: &CapsuleState<T>, threads: usize) -> Result<Self, CapsuleError> {
+        let mut sim = Self::new(CapsuleParams {
+            threads,
+            ..state.params
+        })?;
+        sim.restore_state(state)?;
+        Ok(sim)
+    }
+
+    /// Observe the capsule now (diagnostics of the inertia ellipsoid, volume and area).
     pub fn observe(&mut self) -> Result<Observation, CapsuleError> {
         let m = self.membrane.moments(&self.positions);
         let e = self.membrane.ellipsoid(&self.positions)?;
@@ -791,16 +977,6 @@ impl<T: Real> CapsuleInTube<T> {
         let (dx, dy) = (c.x - self.axis[0], c.y - self.axis[1]);
         let r_over_r = dx.hypot(dy) / r;
         let gamma_t = self.gamma_t();
-        if self.migration_time.is_none() {
-            let thr = self.params.migration_threshold;
-            if let Some((t0, r0)) = self.last {
-                if r0 > thr && r_over_r <= thr {
-                    let w = (r0 - thr) / (r0 - r_over_r);
-                    self.migration_time = Some(t0 + w * (gamma_t - t0));
-                }
-            }
-        }
-        self.last = Some((gamma_t, r_over_r));
         Ok(Observation {
             gamma_t,
             r_over_r,

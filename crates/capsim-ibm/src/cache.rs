@@ -226,7 +226,7 @@ impl NodeCache {
         let stage = self.stage;
         let width = kernel.support();
         let missed = AtomicBool::new(false);
-        positions.par_chunks(MARKER_CHUNK).for_each(|chunk| {
+        let mark_chunk = |chunk: &[Vec3]| {
             for &p in chunk {
                 let Ok(l) = self.support_indices(kernel, geom, p) else {
                     missed.store(true, Ordering::Relaxed);
@@ -246,7 +246,12 @@ impl NodeCache {
                     }
                 }
             }
-        });
+        };
+        if in_rayon_pool() {
+            positions.par_chunks(MARKER_CHUNK).for_each(mark_chunk);
+        } else {
+            positions.chunks(MARKER_CHUNK).for_each(mark_chunk);
+        }
         !missed.into_inner()
     }
 
@@ -292,7 +297,7 @@ impl NodeCache {
             }
             count
         };
-        match source.sync_source() {
+        match source.sync_source().filter(|_| in_rayon_pool()) {
             Some(sync) => self
                 .entries
                 .par_chunks_mut(plane)
@@ -395,21 +400,31 @@ impl NodeCache {
         }
         let nodes_evaluated = self.evaluate(geom, source);
         let this = &*self;
-        let mut report = velocities
-            .par_chunks_mut(MARKER_CHUNK)
-            .zip(positions.par_chunks(MARKER_CHUNK))
-            .map(|(out, pos)| {
-                let mut r = InterpolationReport::default();
-                for (o, &p) in out.iter_mut().zip(pos) {
-                    *o = this.interpolate_one(geom, params, p, &mut r);
-                }
-                r
-            })
-            .reduce(InterpolationReport::default, |a, b| InterpolationReport {
-                nodes_evaluated: 0,
-                markers_near_wall: a.markers_near_wall + b.markers_near_wall,
-                markers_without_fluid: a.markers_without_fluid + b.markers_without_fluid,
-            });
+        let chunk = |(out, pos): (&mut [Vec3], &[Vec3])| {
+            let mut r = InterpolationReport::default();
+            for (o, &p) in out.iter_mut().zip(pos) {
+                *o = this.interpolate_one(geom, params, p, &mut r);
+            }
+            r
+        };
+        let add = |a: InterpolationReport, b: InterpolationReport| InterpolationReport {
+            nodes_evaluated: 0,
+            markers_near_wall: a.markers_near_wall + b.markers_near_wall,
+            markers_without_fluid: a.markers_without_fluid + b.markers_without_fluid,
+        };
+        let mut report = if in_rayon_pool() {
+            velocities
+                .par_chunks_mut(MARKER_CHUNK)
+                .zip(positions.par_chunks(MARKER_CHUNK))
+                .map(chunk)
+                .reduce(InterpolationReport::default, add)
+        } else {
+            velocities
+                .chunks_mut(MARKER_CHUNK)
+                .zip(positions.chunks(MARKER_CHUNK))
+                .map(chunk)
+                .fold(InterpolationReport::default(), add)
+        };
         report.nodes_evaluated = nodes_evaluated;
         report
     }
@@ -418,4 +433,11 @@ impl NodeCache {
     pub(crate) fn box_nodes(&self) -> usize {
         self.entries.len()
     }
+}
+
+/// True on a worker of a rayon pool (the caller's `pool.install`). Outside one, every loop
+/// here runs serially on the calling thread: rayon's global pool is never started, so a
+/// one-thread simulation (the FMU's default) spawns no thread at all.
+fn in_rayon_pool() -> bool {
+    rayon::current_thread_index().is_some()
 }

@@ -64,6 +64,6 @@ pub use interpolate::{
 };
 pub use kernel::Kernel;
 pub use scratch::Scratch;
-pub use spread::{clear_spread, field_total, spread, SpreadReport};
+pub use spread::{adopt_spread, clear_spread, field_total, spread, SpreadReport};
 pub use stencil::Stencil;
 pub use wall::{markers_outside, wall_distance, OutsideReport};

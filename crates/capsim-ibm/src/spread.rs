@@ -108,6 +108,19 @@ pub fn clear_spread<T: Real>(force_field: &mut [Vec<T>; 3], scratch: &mut Scratc
     scratch.clear_touched();
 }
 
+/// Records every node where `force_field` is non-zero as written by the last spread, so that
+/// the next [`clear_spread`] zeroes it: what a restored force field (a checkpoint) needs
+/// with a fresh `scratch`.
+pub fn adopt_spread<T: Real>(force_field: &[Vec<T>; 3], scratch: &mut Scratch) {
+    scratch.clear_touched();
+    let n = force_field[0].len().min(scratch.touched_stamp.len());
+    for i in 0..n {
+        if force_field.iter().any(|f| f[i] != T::ZERO) {
+            scratch.touch(i);
+        }
+    }
+}
+
 /// Σ_x f(x) over the whole force field, lattice force units (diagnostics and tests).
 pub fn field_total<T: Real>(force_field: &[Vec<T>; 3]) -> [f64; 3] {
     std::array::from_fn(|a| force_field[a].iter().map(|v| v.to_f64()).sum())

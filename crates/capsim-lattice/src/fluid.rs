@@ -11,6 +11,7 @@ use crate::real::Real;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::ops::Range;
+use std::sync::Arc;
 use thiserror::Error;
 
 /// Errors from building or running the fluid solver.
@@ -25,6 +26,16 @@ pub enum FluidError {
         value: f64,
         /// Allowed range in words.
         allowed: &'static str,
+    },
+    /// A saved state does not fit this fluid.
+    #[error("saved fluid state does not fit: {what} has length {got}, expected {expected} (a state of another scene or resolution)")]
+    StateMismatch {
+        /// What differs.
+        what: &'static str,
+        /// Length here.
+        expected: usize,
+        /// Length in the state.
+        got: usize,
     },
     /// The thread pool could not be created.
     #[error("could not create a pool of {threads} threads: {reason}")]
@@ -125,11 +136,28 @@ pub struct Fluid<T: Real> {
     magic: T,
     relax_field: Option<Vec<T>>,
     force_field: Option<[Vec<T>; 3]>,
-    pool: rayon::ThreadPool,
+    /// The instance's own worker pool; `None` with one thread (nothing is ever spawned).
+    pool: Option<Arc<rayon::ThreadPool>>,
     row_chunks: Vec<Range<usize>>,
     simd: SimdLevel,
     steps: u64,
     timing: Option<StepTimings>,
+}
+
+/// The dynamic state of a [`Fluid`]: everything that a restart needs beyond the geometry
+/// and the configuration (which the owner rebuilds). Restoring it continues bit-identically.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FluidState<T: Real> {
+    /// Populations (stored layout, f − w for every slot).
+    #[serde(bound = "")]
+    pub f: Vec<T>,
+    /// AA-pattern parity (true after an even step).
+    pub odd: bool,
+    /// Steps taken.
+    pub steps: u64,
+    /// The per-node force field, if enabled (the force of the next step).
+    #[serde(bound = "")]
+    pub force_field: Option<[Vec<T>; 3]>,
 }
 
 /// A sweep over rows that reports each finished row (see `kernel::sweep_rows`).
@@ -181,13 +209,18 @@ impl<T: Real> Fluid<T> {
                 max: u32::MAX as usize / Q,
             });
         }
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(config.threads)
-            .build()
-            .map_err(|e| FluidError::Threads {
-                threads: config.threads,
-                reason: e.to_string(),
-            })?;
+        let pool = if config.threads == 1 {
+            None
+        } else {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(config.threads)
+                .build()
+                .map_err(|e| FluidError::Threads {
+                    threads: config.threads,
+                    reason: e.to_string(),
+                })?;
+            Some(Arc::new(pool))
+        };
         let (wp, wm) = config.collision.rates(config.tau);
         let dims = BoxDims {
             nx: geom.nx,
@@ -297,14 +330,11 @@ impl<T: Real> Fluid<T> {
         let t0 = self.timing.is_some().then(std::time::Instant::now);
         // The populations are written through this pointer only (taken from &mut self).
         let ptr = SyncPtr(self.f.as_mut_ptr());
-        let pool = &self.pool;
-        let threads = self.config.threads;
         let this = &*self;
         let mut split = [0.0f64; 2];
-        if threads == 1 {
-            split = this.step_inner(ptr, body_force, t0.is_some());
-        } else {
-            pool.install(|| split = this.step_inner(ptr, body_force, t0.is_some()));
+        match &self.pool {
+            None => split = this.step_inner(ptr, body_force, t0.is_some()),
+            Some(pool) => pool.install(|| split = this.step_inner(ptr, body_force, t0.is_some())),
         }
         if let (Some(t), Some(acc)) = (t0, self.timing.as_mut()) {
             acc.sweep_s += split[0];
@@ -482,34 +512,107 @@ impl<T: Real> Fluid<T> {
             mass_deviation: 0.0,
             finite: true,
         };
-        self.pool.install(|| {
-            geom.rows
-                .par_iter()
-                .map(|row| {
-                    let mut s = id;
-                    for x in row.x0..row.x1 {
-                        let n = geom.index(x, row.y, row.z);
-                        let (rho, u) = self.density_velocity(n, self.total_force(n, force));
-                        let sp = (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt();
-                        s.finite &= rho.is_finite() && sp.is_finite();
-                        s.max_speed = s.max_speed.max(sp);
-                        s.min_density = s.min_density.min(rho);
-                        s.max_density = s.max_density.max(rho);
-                        s.mass_deviation += rho - 1.0;
+        let row_stats = |row: &RowSpan| {
+            let mut s = id;
+            for x in row.x0..row.x1 {
+                let n = geom.index(x, row.y, row.z);
+                let (rho, u) = self.density_velocity(n, self.total_force(n, force));
+                let sp = (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt();
+                s.finite &= rho.is_finite() && sp.is_finite();
+                s.max_speed = s.max_speed.max(sp);
+                s.min_density = s.min_density.min(rho);
+                s.max_density = s.max_density.max(rho);
+                s.mass_deviation += rho - 1.0;
+            }
+            s
+        };
+        let merge = |a: FieldStats, b: FieldStats| FieldStats {
+            max_speed: a.max_speed.max(b.max_speed),
+            min_density: a.min_density.min(b.min_density),
+            max_density: a.max_density.max(b.max_density),
+            mass_deviation: a.mass_deviation + b.mass_deviation,
+            finite: a.finite && b.finite,
+        };
+        match &self.pool {
+            None => geom.rows.iter().map(row_stats).fold(id, merge),
+            Some(pool) => pool.install(|| geom.rows.par_iter().map(row_stats).reduce(|| id, merge)),
+        }
+    }
+
+    /// Copy the dynamic state (populations, parity, step count, force field) into `out`,
+    /// reusing its buffers.
+    pub fn save_state_into(&self, out: &mut FluidState<T>) {
+        out.f.clear();
+        out.f.extend_from_slice(&self.f);
+        out.odd = self.odd;
+        out.steps = self.steps;
+        match (&self.force_field, &mut out.force_field) {
+            (None, o) => *o = None,
+            (Some(src), Some(dst)) => {
+                for (d, s) in dst.iter_mut().zip(src) {
+                    d.clear();
+                    d.extend_from_slice(s);
+                }
+            }
+            (Some(src), o) => *o = Some(src.clone()),
+        }
+    }
+
+    /// The dynamic state (see [`FluidState`]).
+    pub fn save_state(&self) -> FluidState<T> {
+        let mut s = FluidState {
+            f: Vec::new(),
+            odd: false,
+            steps: 0,
+            force_field: None,
+        };
+        self.save_state_into(&mut s);
+        s
+    }
+
+    /// Restore a state saved from a fluid on the same geometry; the relaxation field (if
+    /// any) is the owner's to rewrite. Lengths are checked: a state of another geometry is
+    /// refused, never read out of bounds.
+    pub fn restore_state(&mut self, state: &FluidState<T>) -> Result<(), FluidError> {
+        let mismatch =
+            |what: &'static str, expected: usize, got: usize| FluidError::StateMismatch {
+                what,
+                expected,
+                got,
+            };
+        if state.f.len() != self.f.len() {
+            return Err(mismatch("populations", self.f.len(), state.f.len()));
+        }
+        match (&mut self.force_field, &state.force_field) {
+            (None, None) => {}
+            (Some(dst), Some(src)) => {
+                for (d, s) in dst.iter().zip(src) {
+                    if d.len() != s.len() {
+                        return Err(mismatch("force field", d.len(), s.len()));
                     }
-                    s
-                })
-                .reduce(
-                    || id,
-                    |a, b| FieldStats {
-                        max_speed: a.max_speed.max(b.max_speed),
-                        min_density: a.min_density.min(b.min_density),
-                        max_density: a.max_density.max(b.max_density),
-                        mass_deviation: a.mass_deviation + b.mass_deviation,
-                        finite: a.finite && b.finite,
-                    },
-                )
-        })
+                }
+                for (d, s) in dst.iter_mut().zip(src) {
+                    d.copy_from_slice(s);
+                }
+            }
+            (dst, src) => {
+                return Err(mismatch(
+                    "force fields (0 = absent, 1 = present)",
+                    dst.is_some() as usize,
+                    src.is_some() as usize,
+                ))
+            }
+        }
+        self.f.copy_from_slice(&state.f);
+        self.odd = state.odd;
+        self.steps = state.steps;
+        Ok(())
+    }
+
+    /// The instance's worker pool (`None` with one thread). Run coupled work inside
+    /// `pool.install` so that it uses this instance's threads, never rayon's global pool.
+    pub fn thread_pool(&self) -> Option<Arc<rayon::ThreadPool>> {
+        self.pool.clone()
     }
 
     /// Check for divergence: non-finite values or a lattice speed above
@@ -678,14 +781,27 @@ fn order_links(
     let chunk_of = |n: usize| spans.partition_point(|&(_, hi)| hi <= n);
     let mut local: Vec<Vec<usize>> = vec![Vec::new(); row_chunks.len()];
     let mut deferred = Vec::new();
-    for (k, l) in geom.links.iter().enumerate() {
-        let c = chunk_of(l.node);
+    // A node's links are all local or all deferred: the mass-conserving wall pass adds each
+    // link's loss to the node's rest population, and the same order of additions whatever
+    // the chunking keeps a run bit-identical across thread counts (restarts included).
+    let needs_defer = |l: &crate::geometry::WallLink| {
         let next = geom.neighbor(l.node, l.dir, 1);
-        if !l.next_is_fluid || chunk_of(next) == c {
-            local[c].push(k);
-        } else {
-            deferred.push(k);
+        l.next_is_fluid && chunk_of(next) != chunk_of(l.node)
+    };
+    let links = &geom.links;
+    let mut k = 0;
+    while k < links.len() {
+        let node = links[k].node;
+        let mut end = k;
+        while end < links.len() && links[end].node == node {
+            end += 1;
         }
+        if links[k..end].iter().any(needs_defer) {
+            deferred.extend(k..end);
+        } else {
+            local[chunk_of(node)].extend(k..end);
+        }
+        k = end;
     }
     let mut order = Vec::with_capacity(geom.links.len());
     let mut ranges = Vec::with_capacity(local.len());

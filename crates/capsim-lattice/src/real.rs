@@ -16,6 +16,8 @@ pub trait Real:
     + Default
     + PartialOrd
     + 'static
+    + serde::Serialize
+    + serde::de::DeserializeOwned
     + Add<Output = Self>
     + Sub<Output = Self>
     + Mul<Output = Self>
