@@ -231,7 +231,7 @@ pub fn plot_search(
         .legend(move |(x, y)| Circle::new((x + 10, y), 6, green.stroke_width(3)));
     chart
         .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
+        .position(SeriesLabelPosition::LowerRight)
         .border_style(BLACK)
         .background_style(WHITE.mix(0.85))
         .draw()
