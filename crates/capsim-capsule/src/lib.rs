@@ -729,6 +729,15 @@ impl<T: Real> CapsuleInTube<T> {
                 allowed: "[0, 100]",
             });
         }
+        let peak = self.params.lattice_velocity * (1.0 + amplitude);
+        if peak > capsim_units::MACH_LIMIT_U {
+            return Err(CapsuleError::OutOfRange {
+                name: "lattice_velocity·(1 + amplitude)",
+                value: peak,
+                allowed: "≤ 0.1 (Mach limit of the peak velocity): lower the amplitude, or \
+                          start with a smaller lattice_velocity",
+            });
+        }
         self.forcing.amplitude = amplitude;
         self.forcing.frequency = self.units.frequency_lattice(frequency);
         Ok(())
