@@ -396,13 +396,26 @@ fn run_search(a: &SearchArgs) -> Result<()> {
     )?;
 
     if a.common.json {
+        if result.at_range_edge {
+            eprintln!(
+                "warning: the optimum is at the edge of [{}, {}]; the minimum may lie outside: widen --f-min/--f-max",
+                a.f_min, a.f_max
+            );
+        }
         println!("{}", serde_json::to_string(&json)?);
     } else {
         println!();
-        println!(
-            "f_opt        = {:.5e}  (log10 = {:.4}, within ±{} of the minimizer if unimodal in [{:.4e}, {:.4e}])",
-            result.f_opt, result.log10_f_opt, result.tolerance_log10, result.bracket[0], result.bracket[1]
-        );
+        if result.from_scan {
+            println!(
+                "f_opt        = {:.5e}  (log10 = {:.4}: the scan point at the edge of the range, better than Brent's iterates)",
+                result.f_opt, result.log10_f_opt
+            );
+        } else {
+            println!(
+                "f_opt        = {:.5e}  (log10 = {:.4}, within ±{} of the minimizer if unimodal in [{:.4e}, {:.4e}])",
+                result.f_opt, result.log10_f_opt, result.tolerance_log10, result.bracket[0], result.bracket[1]
+            );
+        }
         println!(
             "ratio_at_opt = {:.5}  (T* = {}, T*_steady = {:.5})",
             result.ratio_at_opt,
@@ -419,6 +432,12 @@ fn run_search(a: &SearchArgs) -> Result<()> {
             result.penalized_evaluations
         );
         println!("wall_time_s  = {:.2}", result.wall_time_s);
+        if result.at_range_edge {
+            println!(
+                "warning: the optimum is at the edge of [{}, {}]; the minimum may lie outside: widen --f-min/--f-max",
+                a.f_min, a.f_max
+            );
+        }
         println!("report       = {}", a.common.report.display());
     }
     Ok(())

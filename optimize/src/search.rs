@@ -522,6 +522,12 @@ pub struct SearchResult {
     pub ratio_at_opt: f64,
     /// T* there (γ̇m t).
     pub t_star_at_opt: Option<f64>,
+    /// The optimum lies within the tolerance of f_min or f_max: the true minimum may be
+    /// outside the range (widen it).
+    pub at_range_edge: bool,
+    /// The optimum is a scan point (at the range's edge, which Brent does not evaluate),
+    /// not a Brent iterate.
+    pub from_scan: bool,
     /// A.
     pub amplitude: f64,
     /// Simulations actually run (cache misses), baselines included.
@@ -707,17 +713,33 @@ pub fn search(eval: &Evaluator<'_>, cfg: &SearchConfig) -> Result<SearchResult, 
         .unwrap_or_else(|| "unknown".into());
     let refine_iterations = state.get_iter();
 
+    // Brent never evaluates the bracket's ends: when the best scan point is at the edge
+    // of the range (and was run at the same fidelity), it can beat Brent's answer.
+    let (mut x_opt, mut ratio_at_opt, mut from_scan) = (x_opt, ratio_at_opt, false);
+    if scan == refine && scanned[best].status == EvalStatus::Ok && ys[best] < ratio_at_opt {
+        (x_opt, ratio_at_opt, from_scan) = (xs[best], ys[best], true);
+    }
+    let (x_lo, x_hi) = (cfg.f_min.log10(), cfg.f_max.log10());
+    let at_range_edge = x_opt - x_lo <= cfg.tolerance_log10 || x_hi - x_opt <= cfg.tolerance_log10;
+
     let all = eval.evaluations();
     let mine = &all[evals_before..];
     let f_opt = 10f64.powf(x_opt);
+    let wanted = if from_scan {
+        Phase::Scan
+    } else {
+        Phase::Refine
+    };
     let t_star_at_opt = mine
         .iter()
-        .filter(|e| e.phase == Phase::Refine && e.frequency == f_opt)
+        .filter(|e| e.phase == wanted && e.frequency == f_opt)
         .find_map(|e| e.migration_time);
     Ok(SearchResult {
         f_opt,
         log10_f_opt: x_opt,
         ratio_at_opt,
+        at_range_edge,
+        from_scan,
         t_star_at_opt,
         amplitude: cfg.amplitude,
         simulations: eval.simulations() - sims_before,

@@ -441,3 +441,33 @@ fn helpers() {
     let out = parallel_map(3, &[1, 2, 3, 4, 5], |x| x * 10);
     assert_eq!(out, vec![10, 20, 30, 40, 50]);
 }
+
+#[test]
+fn a_minimum_beyond_the_range_is_reported_at_the_edge() {
+    // Decreasing in f*: the best point is f_max itself, which only the scan evaluates.
+    let sim = FnSimulator::new("monotone", |req: &SimRequest| {
+        let x = req.frequency.log10();
+        let ratio = if req.amplitude == 0.0 {
+            1.0
+        } else {
+            0.9 - 0.05 * x
+        };
+        Ok(SimResult {
+            migration_time: Some(2.0 * ratio),
+            path_length: None,
+        })
+    });
+    let cfg = SearchConfig {
+        f_min: 0.01,
+        f_max: 1.0,
+        ..SearchConfig::default()
+    };
+    let r = run(&sim, &cfg);
+    assert!(r.at_range_edge && r.from_scan, "{r:?}");
+    assert_eq!(r.f_opt, 1.0);
+    assert!((r.ratio_at_opt - 0.9).abs() < 1e-12);
+    assert_eq!(r.t_star_at_opt, Some(1.8));
+    // An interior minimum is neither.
+    let r = run(&FnSimulator::new("bump", bump), &SearchConfig::default());
+    assert!(!r.at_range_edge && !r.from_scan);
+}
