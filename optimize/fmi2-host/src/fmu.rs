@@ -8,7 +8,7 @@ use std::sync::Arc;
 
 use crate::api::{self, fmi2Boolean, fmi2Component, fmi2FMUstate, fmi2Status, Fmi2Api};
 use crate::error::Error;
-use crate::logger::{LogBuffer, LogMessage, LoggerEnv};
+use crate::logger::{HostCallbacks, LogBuffer, LogMessage};
 use crate::model_description::{ModelDescription, ScalarVariable, VarType};
 use crate::Status;
 
@@ -174,15 +174,7 @@ impl Fmu {
             CString::new(self.inner.resource_uri.as_str()).map_err(|_| Error::InteriorNul {
                 what: "the resource location",
             })?;
-        let mut env = LoggerEnv::new(opts.echo_log);
-        let env_ptr: *mut LoggerEnv = &mut *env;
-        let callbacks = Box::new(api::fmi2CallbackFunctions {
-            logger: Some(api::host_logger),
-            allocateMemory: Some(api::host_allocate_memory),
-            freeMemory: Some(api::host_free_memory),
-            stepFinished: None,
-            componentEnvironment: env_ptr.cast(),
-        });
+        let callbacks = HostCallbacks::new(opts.echo_log);
         // SAFETY: all pointers are valid for the call; callbacks and env outlive the
         // instance (they are freed after fmi2FreeInstance).
         let component = unsafe {
@@ -191,7 +183,7 @@ impl Fmu {
                 api::fmi2CoSimulation,
                 c_guid.as_ptr(),
                 c_res.as_ptr(),
-                &*callbacks,
+                callbacks.as_ptr(),
                 to_fmi(opts.visible),
                 to_fmi(opts.logging_on),
             )
@@ -200,17 +192,16 @@ impl Fmu {
             return Err(Error::InstantiateFailed {
                 instance: name.to_string(),
                 guid: guid.to_string(),
-                log: env.buffer.last(LOG_LINES_IN_ERRORS),
+                log: callbacks.last(LOG_LINES_IN_ERRORS),
             });
         }
         Ok(Instance {
             fmu: self.clone(),
             component,
             name: name.to_string(),
-            log: env.buffer.clone(),
+            log: callbacks.buffer(),
             states: HashSet::new(),
             _callbacks: callbacks,
-            _env: env,
         })
     }
 }
@@ -280,8 +271,7 @@ pub struct Instance {
     log: Arc<LogBuffer>,
     states: HashSet<usize>,
     // Kept alive until after fmi2FreeInstance (the FMU may keep the pointers).
-    _callbacks: Box<api::fmi2CallbackFunctions>,
-    _env: Box<LoggerEnv>,
+    _callbacks: HostCallbacks,
 }
 
 // SAFETY: the component is used only through &mut self (no concurrent calls); FMI 2.0

@@ -44,7 +44,7 @@ pub mod model_description;
 pub use api::Fmi2Api;
 pub use error::Error;
 pub use fmu::{file_uri, platform_dir, Fmu, FmuState, Instance, InstanceOptions, StepOutcome};
-pub use logger::{LogMessage, LOG_CAPACITY};
+pub use logger::{HostCallbacks, LogMessage, LOG_CAPACITY};
 pub use model_description::{
     Causality, CoSimulation, DefaultExperiment, ModelDescription, ScalarVariable, VarType,
     Variability,

@@ -104,6 +104,76 @@ impl LoggerEnv {
     }
 }
 
+/// The host's callback functions for `fmi2Instantiate`, with their own message buffer:
+/// the C logger shim ([`crate::api::host_logger`]), calloc/free, no stepFinished, and a
+/// componentEnvironment that routes messages here. For raw calls through
+/// [`crate::Fmi2Api`]; [`crate::Instance`] uses one internally.
+///
+/// The componentEnvironment stays valid as long as this value lives, so a copy of
+/// [`Self::functions`] may be passed to fmi2Instantiate and then dropped (the FMU must copy
+/// the struct), as long as `HostCallbacks` outlives the instance.
+pub struct HostCallbacks {
+    env: Box<LoggerEnv>,
+    functions: Box<crate::api::fmi2CallbackFunctions>,
+}
+
+impl HostCallbacks {
+    /// New callbacks; with `echo`, each message is also printed to stderr as
+    /// `[instance] category (status): message`.
+    pub fn new(echo: bool) -> Self {
+        let mut env = LoggerEnv::new(echo);
+        let env_ptr: *mut LoggerEnv = &mut *env;
+        let functions = Box::new(crate::api::fmi2CallbackFunctions {
+            logger: Some(crate::api::host_logger),
+            allocateMemory: Some(crate::api::host_allocate_memory),
+            freeMemory: Some(crate::api::host_free_memory),
+            stepFinished: None,
+            componentEnvironment: env_ptr.cast(),
+        });
+        Self { env, functions }
+    }
+
+    /// A copy of the callback struct.
+    pub fn functions(&self) -> crate::api::fmi2CallbackFunctions {
+        *self.functions
+    }
+
+    /// A pointer to the callback struct, valid as long as `self`.
+    pub fn as_ptr(&self) -> *const crate::api::fmi2CallbackFunctions {
+        &*self.functions
+    }
+
+    /// Every message received so far (at most [`LOG_CAPACITY`], oldest dropped first).
+    pub fn messages(&self) -> Vec<LogMessage> {
+        self.env.buffer.messages()
+    }
+
+    /// The last `n` messages, formatted.
+    pub fn last(&self, n: usize) -> Vec<String> {
+        self.env.buffer.last(n)
+    }
+
+    /// Remove and return all messages.
+    pub fn take(&self) -> Vec<LogMessage> {
+        self.env.buffer.take()
+    }
+
+    pub(crate) fn buffer(&self) -> Arc<LogBuffer> {
+        self.env.buffer.clone()
+    }
+}
+
+// SAFETY: the env is only read by the sink (its buffer is a Mutex); the raw pointer in
+// the callback struct points into the box owned by this value.
+unsafe impl Send for HostCallbacks {}
+unsafe impl Sync for HostCallbacks {}
+
+impl std::fmt::Debug for HostCallbacks {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("HostCallbacks").finish_non_exhaustive()
+    }
+}
+
 extern "C" fn log_sink(
     env: *mut c_void,
     instance: *const c_char,

@@ -351,3 +351,39 @@ fn opening_bad_files_says_what_is_wrong() {
         "{e}"
     );
 }
+
+#[test]
+fn raw_calls_with_host_callbacks_collect_the_log() {
+    use fmi2_host::api::{fmi2CoSimulation, fmi2Error, fmi2False};
+    use std::ffi::CString;
+    let fmu = open();
+    let api = fmu.api();
+    let cb = fmi2_host::HostCallbacks::new(false);
+    let name = CString::new("raw").unwrap();
+    let guid = CString::new(fmu.model_description().guid.clone()).unwrap();
+    let res = CString::new(fmu.resource_uri()).unwrap();
+    let c = {
+        // A struct that dies right after the call: the FMU must have copied it.
+        let functions = cb.functions();
+        // SAFETY: valid strings and callbacks for the call.
+        unsafe {
+            (api.fmi2Instantiate)(
+                name.as_ptr(),
+                fmi2CoSimulation,
+                guid.as_ptr(),
+                res.as_ptr(),
+                &functions,
+                fmi2False,
+                fmi2False,
+            )
+        }
+    };
+    assert!(!c.is_null());
+    // SAFETY: a live component; DoStep before initialization is illegal, not UB.
+    let s = unsafe { (api.fmi2DoStep)(c, 0.0, 0.1, fmi2False) };
+    assert_eq!(s, fmi2Error);
+    let log = cb.last(3).join("\n");
+    assert!(log.contains("[raw]") && log.contains("fmi2DoStep"), "{log}");
+    // SAFETY: freed once.
+    unsafe { (api.fmi2FreeInstance)(c) };
+}
