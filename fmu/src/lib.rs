@@ -109,6 +109,7 @@ const fn default_params() -> CapsuleParams {
         mesh_level: 0,
         migration_threshold: 0.024,
         integrator: Integrator::Rk4,
+        kernel: capsim_capsule::Kernel::Peskin4,
         indicator_interval: 10,
         check_interval: 50,
         threads: 1,

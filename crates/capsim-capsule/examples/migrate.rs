@@ -13,7 +13,10 @@ fn main() {
         capillary: a.get(4).copied().unwrap_or(1.2),
         r0_over_r: a.get(5).copied().unwrap_or(0.55),
         lattice_velocity: a.get(6).copied().unwrap_or(0.02),
-        threads: 2,
+        threads: std::env::var("THREADS")
+            .ok()
+            .and_then(|t| t.parse().ok())
+            .unwrap_or(2),
         ..Default::default()
     };
     if p.lattice_velocity == 0.0 {
@@ -61,5 +64,12 @@ fn main() {
         secs,
         sim.fluid_nodes() as f64 * sim.steps() as f64 / secs / 1e6,
         sim.migration_time()
+    );
+    let p = sim.phase_times();
+    let per = |x: f64| 1e3 * x / sim.steps() as f64;
+    println!(
+        "per step (ms): fluid {:.3}, interpolate+move {:.3}, volume {:.3}, membrane {:.3}, spread {:.3}, indicator {:.3}; total {:.3}",
+        per(p.fluid), per(p.interpolate_move), per(p.volume), per(p.membrane), per(p.spread),
+        per(p.indicator), per(secs)
     );
 }

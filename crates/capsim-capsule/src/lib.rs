@@ -36,8 +36,9 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 pub mod shear;
+pub mod study;
 
-pub use capsim_ibm::Integrator;
+pub use capsim_ibm::{Integrator, Kernel};
 pub use capsim_lattice::FluidState;
 
 /// The membrane-side state of a coupled run, borrowed for one step.
@@ -383,6 +384,8 @@ pub struct CapsuleParams {
     pub migration_threshold: f64,
     /// Marker integrator.
     pub integrator: Integrator,
+    /// Immersed-boundary delta kernel (default Peskin 4-point, the paper's).
+    pub kernel: Kernel,
     /// Steps between indicator updates when λ ≠ 1 (default 10: at λ = 10, resolution 12,
     /// interval 10 changes r/R by at most 4.9e-4 and D12 by 1.2e-3 over γ̇m t = 1 against
     /// updating every step, and cuts the indicator's share of the step from 6.5 % to 0.8 %;
@@ -416,6 +419,7 @@ impl Default for CapsuleParams {
             mesh_level: 0,
             migration_threshold: 0.024,
             integrator: Integrator::Rk4,
+            kernel: Kernel::Peskin4,
             indicator_interval: 10,
             check_interval: 50,
             threads: 1,
@@ -627,7 +631,10 @@ impl<T: Real> CapsuleInTube<T> {
         let positions =
             membrane.initial_positions(Vec3::new(axis[0] + r0, axis[1], 0.5 * nz as f64));
         let n = positions.len();
-        let ibm = IbmParams::default();
+        let ibm = IbmParams {
+            kernel: params.kernel,
+            ..Default::default()
+        };
         let scratch = Scratch::new(&geom, n, ibm.kernel);
         let indicator = (params.viscosity_ratio != 1.0).then(|| Indicator::new(&geom));
         if indicator.is_some() {

@@ -20,6 +20,7 @@ pub fn interrupted() -> bool {
     INTERRUPTED.load(std::sync::atomic::Ordering::Relaxed)
 }
 mod scene;
+mod study;
 mod vtk;
 
 use anyhow::{Context, Result};
@@ -60,6 +61,11 @@ enum Command {
         #[command(subcommand)]
         case: VerifyCase,
     },
+    /// Long studies that write a report (docs/accuracy.md).
+    Study {
+        #[command(subcommand)]
+        what: StudyKind,
+    },
     /// Measure lattice speed (MLUPS), memory bandwidth and roofline fraction.
     Bench {
         /// Print the report as one JSON object.
@@ -74,6 +80,28 @@ enum Command {
         /// Thread counts to measure, comma-separated.
         #[arg(long, value_delimiter = ',', default_value = "1,2")]
         threads: Vec<usize>,
+    },
+}
+
+/// The studies.
+#[derive(Subcommand, Clone)]
+enum StudyKind {
+    /// Speed against error of every accuracy knob (resolution, u, f32/f64, Euler/RK4,
+    /// kernel, mesh level, indicator interval): writes DIR/accuracy.md, accuracy.json and
+    /// accuracy-pareto.svg. About 30 min on 2 cores.
+    Accuracy {
+        /// Output directory.
+        #[arg(long, default_value = "docs")]
+        out: PathBuf,
+        /// Runs at a time (one thread each).
+        #[arg(long, default_value_t = 2)]
+        jobs: usize,
+        /// Longest run, γ̇m t (a run stops 0.5 after its migration).
+        #[arg(long, default_value_t = 20.0)]
+        end_time: f64,
+        /// Tiny version (CI test of the command; the numbers mean nothing).
+        #[arg(long)]
+        quick: bool,
     },
 }
 
@@ -231,6 +259,40 @@ fn real_main(cli: Cli) -> Result<bool> {
             Ok(true)
         }
         Command::Verify { case } => verify(case),
+        Command::Study {
+            what:
+                StudyKind::Accuracy {
+                    out,
+                    jobs,
+                    end_time,
+                    quick,
+                },
+        } => {
+            let mut cases = study::cases(quick);
+            eprintln!("study accuracy: {} runs, {jobs} at a time", cases.len());
+            let t0 = std::time::Instant::now();
+            study::run_all(&mut cases, jobs, if quick { 0.3 } else { end_time });
+            std::fs::create_dir_all(&out)?;
+            let command = format!(
+                "capsim study accuracy --jobs {jobs} --end-time {end_time}{}",
+                if quick { " --quick" } else { "" }
+            );
+            let machine = format!(
+                "{} cores, {:.0} s in all",
+                std::thread::available_parallelism().map_or(0, |n| n.get()),
+                t0.elapsed().as_secs_f64()
+            );
+            let md = study::markdown(&cases, &command, &machine);
+            std::fs::write(out.join("accuracy.md"), &md)?;
+            std::fs::write(
+                out.join("accuracy.json"),
+                serde_json::to_string_pretty(&cases)?,
+            )?;
+            study::pareto_svg(&cases, &out.join("accuracy-pareto.svg"))?;
+            println!("{md}");
+            println!("wrote {}", out.join("accuracy.md").display());
+            Ok(true)
+        }
         Command::Bench {
             json,
             markdown,

@@ -320,3 +320,31 @@ fn capsule_scenes_run_shortened() {
     }
     assert!(found >= 1, "scenes/default.toml is the capsule scene");
 }
+
+#[test]
+fn study_accuracy_quick_writes_its_report() {
+    let dir = scratch("study");
+    let out = capsim(&[
+        "study",
+        "accuracy",
+        "--quick",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let md = std::fs::read_to_string(dir.join("accuracy.md")).unwrap();
+    // Every group has its reference and at least one compared run with an error column.
+    for group in ["## steady", "## pulsatile", "## viscosity contrast"] {
+        assert!(md.contains(group), "{md}");
+    }
+    let json: Value = read_json(&dir.join("accuracy.json"));
+    let cases = json.as_array().unwrap();
+    assert!(cases.len() >= 6);
+    for c in cases {
+        let r = &c["result"];
+        assert!(r["stopped"].is_null(), "{c}");
+        // The volume correction holds the volume at round-off in every run.
+        assert!(r["max_volume_error"].as_f64().unwrap() < 1e-9, "{c}");
+    }
+    assert!(dir.join("accuracy-pareto.svg").exists());
+}
