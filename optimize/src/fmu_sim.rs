@@ -30,6 +30,7 @@ pub struct FmuSimulator {
     defaults: BTreeMap<String, f64>,
     has_migration_time: bool,
     has_xy: bool,
+    has_threads: bool,
     fmu_log: bool,
     counter: AtomicUsize,
 }
@@ -93,15 +94,24 @@ impl FmuSimulator {
             .variable("migration_time")
             .is_some_and(|v| v.var_type == VarType::Real);
         let has_xy = md.variable("x_over_R").is_some() && md.variable("y_over_R").is_some();
+        let has_threads = md
+            .variable("threads")
+            .is_some_and(|v| v.var_type == VarType::Integer && v.causality == Causality::Parameter);
         Ok(Self {
             fmu,
             threshold,
             defaults,
             has_migration_time,
             has_xy,
+            has_threads,
             fmu_log,
             counter: AtomicUsize::new(0),
         })
+    }
+
+    /// Does the FMU have an Integer `threads` parameter?
+    pub fn has_threads(&self) -> bool {
+        self.has_threads
     }
 
     /// The FMU.
@@ -130,6 +140,11 @@ impl FmuSimulator {
         )?;
         for (k, v) in &req.params {
             inst.set_number(k, *v)?;
+        }
+        if let (Some(n), true) = (req.threads, self.has_threads) {
+            if !req.params.contains_key("threads") {
+                inst.set_integer("threads", n.clamp(1, i32::MAX as usize) as i32)?;
+            }
         }
         inst.set_real("amplitude", req.amplitude)?;
         inst.set_real("frequency", req.frequency)?;
@@ -241,6 +256,11 @@ impl Simulator for FmuSimulator {
     fn effective_params(&self, params: &BTreeMap<String, f64>) -> BTreeMap<String, f64> {
         let mut all = self.defaults.clone();
         all.extend(params.iter().map(|(k, v)| (k.clone(), *v)));
+        // Results are bit-identical for any thread count (docs/fmu.md): a rerun with
+        // other --threads/--jobs reuses the cache.
+        if self.has_threads {
+            all.remove("threads");
+        }
         if let Some(t) = self.threshold {
             all.insert("host.threshold".into(), t);
         }

@@ -174,6 +174,9 @@ fn default_fmu() -> Result<PathBuf> {
 
 struct Setup {
     sim: FmuSimulator,
+    /// Solver threads for the one-at-a-time phases (all cores, unless the user fixed
+    /// `threads`).
+    serial_threads: Option<usize>,
     cache: Cache,
     params: BTreeMap<String, f64>,
     run: RunSettings,
@@ -196,13 +199,12 @@ fn setup(c: &Common) -> Result<Setup> {
     }
     let sim = FmuSimulator::new(fmu, &params, c.threshold, c.fmu_log)
         .with_context(|| format!("the FMU {} cannot be optimized", fmu_path.display()))?;
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let serial_threads = (sim.has_threads() && !params.contains_key("threads")).then_some(cores);
     let jobs = match c.jobs {
         Some(0) => bail!("--jobs must be at least 1"),
         Some(j) => j,
-        None => {
-            let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-            (cores / sim.threads_per_run(&params).max(1)).max(1)
-        }
+        None => (cores / sim.threads_per_run(&params).max(1)).max(1),
     };
     let cache_path = c
         .cache
@@ -226,6 +228,7 @@ fn setup(c: &Common) -> Result<Setup> {
     };
     Ok(Setup {
         sim,
+        serial_threads,
         cache,
         params,
         run,
@@ -348,7 +351,9 @@ fn run_search(a: &SearchArgs) -> Result<()> {
     }
     let table = Table::new(a.common.json, planned);
     let observer = |e: &Evaluation| table.row(e);
-    let eval = Evaluator::new(&s.sim, &s.cache, a.common.step).with_observer(&observer);
+    let eval = Evaluator::new(&s.sim, &s.cache, a.common.step)
+        .with_observer(&observer)
+        .with_serial_threads(s.serial_threads);
     let result = search::search(&eval, &cfg);
     table.bar.finish_and_clear();
     let result = result?;
@@ -454,7 +459,9 @@ fn run_sweep(a: &SweepArgs) -> Result<()> {
     let planned = 1 + (a.amplitudes.len() * a.frequencies.len()) as u64;
     let table = Table::new(a.common.json, planned);
     let observer = |e: &Evaluation| table.row(e);
-    let eval = Evaluator::new(&s.sim, &s.cache, a.common.step).with_observer(&observer);
+    let eval = Evaluator::new(&s.sim, &s.cache, a.common.step)
+        .with_observer(&observer)
+        .with_serial_threads(s.serial_threads);
     let result = search::sweep(&eval, &cfg);
     table.bar.finish_and_clear();
     let result = result?;

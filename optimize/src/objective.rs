@@ -21,6 +21,11 @@ pub struct SimRequest {
     pub t_max: f64,
     /// Communication step (γ̇m t).
     pub step: f64,
+    /// Solver threads for this run, when the model has a `threads` parameter and `params`
+    /// does not set it (the search asks for all cores while it runs one simulation at a
+    /// time). Not part of the cache key: the capsim FMU's results are bit-identical for any
+    /// thread count.
+    pub threads: Option<usize>,
 }
 
 /// What a finished simulation measured.

@@ -137,6 +137,7 @@ pub struct Evaluator<'a> {
     simulations: AtomicUsize,
     cache_warned: AtomicBool,
     observer: Option<&'a (dyn Fn(&Evaluation) + Sync)>,
+    serial_threads: Option<usize>,
 }
 
 impl<'a> Evaluator<'a> {
@@ -150,7 +151,15 @@ impl<'a> Evaluator<'a> {
             simulations: AtomicUsize::new(0),
             cache_warned: AtomicBool::new(false),
             observer: None,
+            serial_threads: None,
         }
+    }
+
+    /// Ask for `threads` solver threads in the phases that run one simulation at a time
+    /// (baselines, Brent); see [`SimRequest::threads`].
+    pub fn with_serial_threads(mut self, threads: Option<usize>) -> Self {
+        self.serial_threads = threads;
+        self
     }
 
     /// Call `f` after each evaluation (from the evaluating thread).
@@ -190,6 +199,7 @@ impl<'a> Evaluator<'a> {
         frequency: f64,
         params: &BTreeMap<String, f64>,
         t_max: f64,
+        threads: Option<usize>,
     ) -> (Result<SimResult, String>, f64, bool) {
         let key = self.key(amplitude, frequency, params);
         if let Some(e) = self.cache.lookup(&key, t_max) {
@@ -205,6 +215,7 @@ impl<'a> Evaluator<'a> {
             params: params.clone(),
             t_max,
             step: self.step,
+            threads,
         };
         self.simulations.fetch_add(1, Ordering::SeqCst);
         let start = Instant::now();
@@ -258,7 +269,7 @@ impl<'a> Evaluator<'a> {
         frequency: f64,
         t_max: f64,
     ) -> Result<f64, SearchError> {
-        let (out, wall_s, cached) = self.run(0.0, frequency, params, t_max);
+        let (out, wall_s, cached) = self.run(0.0, frequency, params, t_max, self.serial_threads);
         let (migration_time, status, reason, path_length) = match &out {
             Ok(r) => match r.migration_time {
                 Some(t) if t.is_finite() && t > 0.0 => {
@@ -313,7 +324,11 @@ impl<'a> Evaluator<'a> {
         frequency: f64,
         fid: &Fidelity,
     ) -> Evaluation {
-        let (out, wall_s, cached) = self.run(amplitude, frequency, &fid.params, fid.t_max);
+        let threads = match phase {
+            Phase::Baseline | Phase::Refine => self.serial_threads,
+            Phase::Scan | Phase::Sweep => None,
+        };
+        let (out, wall_s, cached) = self.run(amplitude, frequency, &fid.params, fid.t_max, threads);
         let (migration_time, ratio, status, reason, path_length) = match &out {
             Ok(r) => match r.migration_time {
                 Some(t) if t.is_finite() && t >= 0.0 => (

@@ -271,6 +271,7 @@ fn a_longer_t_max_reruns_only_runs_that_did_not_cross() {
         params: BTreeMap::new(),
         t_max: 100.0,
         step: 0.05,
+        threads: None,
     })
     .unwrap()
     .migration_time
@@ -470,4 +471,30 @@ fn a_minimum_beyond_the_range_is_reported_at_the_edge() {
     // An interior minimum is neither.
     let r = run(&FnSimulator::new("bump", bump), &SearchConfig::default());
     assert!(!r.at_range_edge && !r.from_scan);
+}
+
+#[test]
+fn one_at_a_time_phases_ask_for_all_threads() {
+    use std::sync::Mutex;
+    let seen: Mutex<Vec<(f64, Option<usize>)>> = Mutex::new(Vec::new());
+    let sim = FnSimulator::new("bump", |req: &SimRequest| {
+        seen.lock().unwrap().push((req.amplitude, req.threads));
+        bump(req)
+    });
+    let cache = Cache::in_memory();
+    let eval = Evaluator::new(&sim, &cache, 0.05).with_serial_threads(Some(2));
+    let r = search(&eval, &SearchConfig::default()).unwrap();
+    let phases: Vec<_> = eval.evaluations().iter().map(|e| e.phase).collect();
+    drop(eval);
+    drop(sim);
+    let seen = seen.into_inner().unwrap();
+    assert_eq!(seen.len(), r.simulations);
+    let serial = seen.iter().filter(|(_, t)| *t == Some(2)).count();
+    let parallel = seen.iter().filter(|(_, t)| t.is_none()).count();
+    assert_eq!(
+        parallel,
+        phases.iter().filter(|p| **p == Phase::Scan).count()
+    );
+    assert_eq!(serial, r.simulations - parallel);
+    assert_eq!(seen[0], (0.0, Some(2)), "the baseline runs alone");
 }
