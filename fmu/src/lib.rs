@@ -17,7 +17,7 @@
 //! process survives about a thousand reloads (docs/fmu.md).
 #![warn(missing_docs)]
 
-use capsim_capsule::{CapsuleInTube, CapsuleParams, CapsuleState, Integrator};
+use capsim_capsule::{CapsuleInTube, CapsuleParams, CapsuleState, Integrator, Preset};
 use fmi2_export::{
     Causality::{Input, Output, Parameter},
     DefaultExperiment, Fmi2Model, Log, ModelInfo, Unit, Values,
@@ -81,6 +81,8 @@ pub mod vr {
     pub const LATTICE_STEPS: u32 = 3;
     /// Integer: indicator interval.
     pub const INDICATOR_INTERVAL: u32 = 4;
+    /// Integer: accuracy preset.
+    pub const PRESET: u32 = 5;
     /// Boolean: migrated (output).
     pub const MIGRATED: u32 = 0;
     /// Boolean: f64 populations.
@@ -119,7 +121,7 @@ const fn default_params() -> CapsuleParams {
 }
 
 /// The variable table (XML order).
-pub static VARIABLES: [Variable; 30] = [
+pub static VARIABLES: [Variable; 31] = [
     Variable::real("amplitude", vr::AMPLITUDE, Input, Continuous, D.amplitude,
         "Pulsation amplitude A = grad p_amp / grad p0 (dimensionless); may change mid-run, the phase stays continuous")
         .unit("1").range(0.0, 10.0),
@@ -179,6 +181,9 @@ pub static VARIABLES: [Variable; 30] = [
     Variable::integer("indicator_interval", vr::INDICATOR_INTERVAL, Parameter, Fixed, 10,
         "Steps between updates of the inside/outside indicator (viscosity_ratio != 1 only)")
         .range(1.0, 1000.0),
+    Variable::integer("preset", vr::PRESET, Parameter, Fixed, 0,
+        "Accuracy preset: 0 = custom (the parameters as set), 1 = fast (resolution 8, Euler), 2 = balanced (resolution 12, RK4: the defaults), 3 = fine (resolution 24, RK4); a preset overrides resolution, lattice_velocity, rk4 and double_precision (docs/accuracy.md gives each one's error and cost)")
+        .range(0.0, 3.0),
     Variable::boolean("migrated", vr::MIGRATED, Output, Discrete, false,
         "True once r/R has fallen to migration_threshold"),
     Variable::boolean("double_precision", vr::DOUBLE_PRECISION, Parameter, Fixed, false,
@@ -265,8 +270,34 @@ pub struct Capsim {
     pulsation: (f64, f64),
 }
 
+/// The preset chosen by the `preset` parameter (None: custom).
+pub fn preset_of(values: &Values) -> Option<Preset> {
+    match values.integer(vr::PRESET) {
+        1 => Some(Preset::Fast),
+        2 => Some(Preset::Balanced),
+        3 => Some(Preset::Fine),
+        _ => None,
+    }
+}
+
+/// Whether the populations are f64 (the `double_precision` parameter or the preset's).
+pub fn double_precision(values: &Values) -> bool {
+    match preset_of(values) {
+        Some(p) => p.settings().double_precision,
+        None => values.boolean(vr::DOUBLE_PRECISION),
+    }
+}
+
 /// The scene parameters from the variable values.
 pub fn params_from(values: &Values) -> CapsuleParams {
+    let p = custom_params(values);
+    match preset_of(values) {
+        Some(preset) => preset.apply(p),
+        None => p,
+    }
+}
+
+fn custom_params(values: &Values) -> CapsuleParams {
     CapsuleParams {
         resolution: values.integer(vr::RESOLUTION) as f64,
         confinement: values.real(vr::CONFINEMENT),
@@ -324,7 +355,7 @@ impl Capsim {
             ));
             p.lattice_velocity = c.lattice_velocity;
         }
-        let sim = if values.boolean(vr::DOUBLE_PRECISION) {
+        let sim = if double_precision(values) {
             Sim::F64(CapsuleInTube::new(p).map_err(|e| e.to_string())?)
         } else {
             Sim::F32(CapsuleInTube::new(p).map_err(|e| e.to_string())?)
@@ -441,6 +472,13 @@ mod tests {
         let p = params_from(&Values::start(&INFO));
         assert_eq!(p, D);
         assert_eq!(p.resolution, 12.0);
+        // The balanced preset is the default settings.
+        let mut v = Values::start(&INFO);
+        v.set_integer(vr::PRESET, 2);
+        assert_eq!(params_from(&v), D);
+        v.set_integer(vr::PRESET, 1);
+        assert_eq!(params_from(&v).resolution, 8.0);
+        assert_eq!(params_from(&v).integrator, Integrator::Euler);
     }
 
     #[test]

@@ -1003,3 +1003,70 @@ impl<T: Real> CapsuleInTube<T> {
         })
     }
 }
+
+/// Accuracy presets: the settings that trade speed for accuracy, chosen from the measured
+/// speed-against-error study (`capsim study accuracy`, docs/accuracy.md, where each preset's
+/// error and cost are given).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Preset {
+    /// Resolution 8, explicit Euler: for scans and exploration.
+    Fast,
+    /// Resolution 12, RK4: the default.
+    Balanced,
+    /// Resolution 24, RK4: the study's reference.
+    Fine,
+}
+
+/// What a [`Preset`] sets.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PresetSettings {
+    /// Lattice nodes per capsule diameter.
+    pub resolution: f64,
+    /// Lattice velocity u.
+    pub lattice_velocity: f64,
+    /// Marker integrator.
+    pub integrator: Integrator,
+    /// f64 populations.
+    pub double_precision: bool,
+}
+
+impl Preset {
+    /// All presets, fastest first.
+    pub const ALL: [Preset; 3] = [Preset::Fast, Preset::Balanced, Preset::Fine];
+
+    /// The preset's name (as in scenes: `numerics.preset = "fast"`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Preset::Fast => "fast",
+            Preset::Balanced => "balanced",
+            Preset::Fine => "fine",
+        }
+    }
+
+    /// The settings.
+    pub fn settings(self) -> PresetSettings {
+        let (resolution, integrator) = match self {
+            Preset::Fast => (8.0, Integrator::Euler),
+            Preset::Balanced => (12.0, Integrator::Rk4),
+            Preset::Fine => (24.0, Integrator::Rk4),
+        };
+        PresetSettings {
+            resolution,
+            lattice_velocity: 0.02,
+            integrator,
+            double_precision: false,
+        }
+    }
+
+    /// `params` with the preset's settings (the precision is the caller's: it is a type).
+    pub fn apply(self, params: CapsuleParams) -> CapsuleParams {
+        let s = self.settings();
+        CapsuleParams {
+            resolution: s.resolution,
+            lattice_velocity: s.lattice_velocity,
+            integrator: s.integrator,
+            ..params
+        }
+    }
+}

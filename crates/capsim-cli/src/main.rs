@@ -282,7 +282,7 @@ fn real_main(cli: Cli) -> Result<bool> {
                 std::thread::available_parallelism().map_or(0, |n| n.get()),
                 t0.elapsed().as_secs_f64()
             );
-            let md = study::markdown(&cases, &command, &machine);
+            let md = study::markdown(&cases, &command, &machine) + &study::ratio_table(&cases);
             std::fs::write(out.join("accuracy.md"), &md)?;
             std::fs::write(
                 out.join("accuracy.json"),

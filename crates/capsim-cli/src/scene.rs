@@ -240,6 +240,10 @@ pub struct NumericsSection {
     pub wall: WallRule,
     /// Worker threads; 0 = all available cores. Range [0, 256].
     pub threads: usize,
+    /// Accuracy preset (`"fast"`, `"balanced"`, `"fine"`; docs/accuracy.md): sets
+    /// `resolution`, `lattice_velocity`, `precision` and `capsule.integrator`, which the scene
+    /// must then leave out.
+    pub preset: Option<capsim_capsule::Preset>,
 }
 
 impl Default for NumericsSection {
@@ -252,6 +256,7 @@ impl Default for NumericsSection {
             magic: 3.0 / 16.0,
             wall: WallRule::Bouzidi,
             threads: 0,
+            preset: None,
         }
     }
 }
@@ -338,10 +343,48 @@ pub struct Plan {
 impl Scene {
     /// Parse a scene from TOML text; `origin` names it in errors.
     pub fn parse(text: &str, origin: &str) -> Result<Scene, SceneError> {
-        toml::from_str(text).map_err(|e| SceneError::Parse {
+        let parse_error = |message: String| SceneError::Parse {
             origin: origin.to_string(),
-            message: e.to_string().trim_end().to_string(),
-        })
+            message,
+        };
+        let mut scene: Scene =
+            toml::from_str(text).map_err(|e| parse_error(e.to_string().trim_end().to_string()))?;
+        if let Some(preset) = scene.numerics.preset {
+            // The preset owns these keys: a scene that also sets one is ambiguous.
+            let table: toml::Table =
+                toml::from_str(text).map_err(|e| parse_error(e.to_string()))?;
+            let has = |section: &str, key: &str| {
+                table
+                    .get(section)
+                    .and_then(|s| s.as_table())
+                    .is_some_and(|s| s.contains_key(key))
+            };
+            for (section, key) in [
+                ("numerics", "resolution"),
+                ("numerics", "lattice_velocity"),
+                ("numerics", "precision"),
+                ("capsule", "integrator"),
+            ] {
+                if has(section, key) {
+                    return Err(parse_error(format!(
+                        "numerics.preset = \"{}\" sets {section}.{key}: remove one of the two",
+                        preset.name()
+                    )));
+                }
+            }
+            let p = preset.settings();
+            scene.numerics.resolution = p.resolution;
+            scene.numerics.lattice_velocity = p.lattice_velocity;
+            scene.numerics.precision = if p.double_precision {
+                Precision::F64
+            } else {
+                Precision::F32
+            };
+            if let Some(c) = scene.capsule.as_mut() {
+                c.integrator = p.integrator;
+            }
+        }
+        Ok(scene)
     }
 
     /// The built-in default scene.

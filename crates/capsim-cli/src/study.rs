@@ -387,6 +387,51 @@ pub fn markdown(cases: &[Case], command: &str, machine: &str) -> String {
     m
 }
 
+/// The objective capsim-opt minimizes, T*(A = 1, f* = 0.01)/T*_steady, per resolution (the
+/// resolutions run in both groups), against the reference resolution's.
+pub fn ratio_table(cases: &[Case]) -> String {
+    let find = |group: &str, res: f64| {
+        cases
+            .iter()
+            .find(|c| {
+                c.group == group
+                    && c.params.resolution == res
+                    && (c.knob == "resolution" || c.knob == "reference")
+            })
+            .and_then(|c| c.result.as_ref()?.migration_time)
+    };
+    let mut rows: Vec<(f64, f64, bool)> = Vec::new();
+    for c in cases.iter().filter(|c| c.group == "pulsatile") {
+        let r = c.params.resolution;
+        if let (Some(p), Some(s)) = (find("pulsatile", r), find("steady", r)) {
+            rows.push((r, p / s, c.knob == "reference"));
+        }
+    }
+    let Some(&(_, reference, _)) = rows.iter().find(|r| r.2) else {
+        return String::new();
+    };
+    rows.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut m = String::from(
+        "
+## The optimizer's objective
+
+capsim-opt minimizes T*(A, f*)/T*_steady. At A = 1, f* = 0.01, per resolution:
+
+| resolution | T*/T*_steady | error against the reference |
+|---|---|---|
+",
+    );
+    for (r, v, is_ref) in rows {
+        let e = if is_ref {
+            "(reference)".to_string()
+        } else {
+            format!("{:+.1} %", 100.0 * (v / reference - 1.0))
+        };
+        let _ = writeln!(m, "| {r} | {v:.4} | {e} |");
+    }
+    m
+}
+
 /// The Pareto plot: max|Δr/R| against wall time, per group (SVG).
 pub fn pareto_svg(cases: &[Case], path: &Path) -> Result<()> {
     use plotters::prelude::*;

@@ -348,3 +348,44 @@ fn study_accuracy_quick_writes_its_report() {
     }
     assert!(dir.join("accuracy-pareto.svg").exists());
 }
+
+#[test]
+fn preset_sets_its_keys_and_refuses_to_share_them() {
+    let dir = scratch("preset");
+    let base = std::fs::read_to_string(scenes_dir().join("default.toml")).unwrap();
+    // The default scene sets resolution, lattice_velocity, precision and integrator itself:
+    // with a preset added, the scene is ambiguous and refused by name.
+    let body = base.replace("[numerics]\n", "[numerics]\npreset = \"fast\"\n");
+    let p = write_scene(&dir, &body);
+    let o = capsim(&["run", p.to_str().unwrap(), "--out", dir.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    let err = text(&o.stderr);
+    assert!(
+        err.contains("numerics.preset = \"fast\" sets numerics.resolution"),
+        "{err}"
+    );
+    // Without them, the preset's resolution is used (fast: 8 nodes per diameter, R = 10).
+    let lean: String = body
+        .lines()
+        .filter(|l| {
+            !["resolution", "lattice_velocity", "precision", "integrator"]
+                .iter()
+                .any(|k| l.trim_start().starts_with(k))
+        })
+        .collect::<Vec<_>>()
+        .join("\n");
+    let p = write_scene(&dir, &lean);
+    let o = capsim(&[
+        "run",
+        p.to_str().unwrap(),
+        "--out",
+        dir.to_str().unwrap(),
+        "--end-time",
+        "0.02",
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let summary = read_json(&dir.join("summary.json"));
+    let s = summary.to_string();
+    assert!(s.contains("\"resolution\":8.0"), "{s}");
+    assert!(s.contains("\"integrator\":\"euler\""), "{s}");
+}
