@@ -444,6 +444,9 @@ pub struct Observation {
     pub volume_error: f64,
     /// (A − A0)/A0.
     pub area_error: f64,
+    /// Membrane energy (elastic + bending) over Gs a0²: bounded in a healthy run, it grows
+    /// without bound in a numerically unstable one.
+    pub membrane_energy: f64,
 }
 
 /// The coupled simulation.
@@ -470,6 +473,8 @@ pub struct CapsuleInTube<T: Real> {
     /// Marker positions at the last indicator update (λ ≠ 1; empty otherwise): what a
     /// restored state rebuilds the indicator from.
     indicator_positions: Vec<Vec3>,
+    /// Marker positions before the current step (the per-step speed check).
+    previous: Vec<Vec3>,
     times: PhaseTimes,
 }
 
@@ -668,6 +673,7 @@ impl<T: Real> CapsuleInTube<T> {
             last: (0.0, 0.0),
             migration_time: None,
             indicator_positions: Vec::new(),
+            previous: Vec::with_capacity(n),
             times: PhaseTimes::default(),
         };
         sim.last = (0.0, sim.r_over_r());
@@ -788,6 +794,8 @@ impl<T: Real> CapsuleInTube<T> {
             range: self.params.wall_repulsion_range,
             strength: self.params.wall_repulsion_strength * self.membrane.params.elastic.gs,
         };
+        self.previous.clear();
+        self.previous.extend_from_slice(&self.positions);
         let mut state = CoupledState {
             positions: &mut self.positions,
             forces: &mut self.forces,
@@ -816,6 +824,7 @@ impl<T: Real> CapsuleInTube<T> {
             other => other,
         })?;
         self.steps += 1;
+        self.check_marker_speed()?;
         self.track_migration();
         if self.indicator.is_some()
             && self
@@ -881,6 +890,39 @@ impl<T: Real> CapsuleInTube<T> {
             });
         }
         Ok(())
+    }
+
+    /// Every step: no membrane node may move faster than the lattice divergence speed (a
+    /// node that jumps more than 0.3 Δx in one step is an explicit-coupling blow-up; caught
+    /// here, it is reported as such, before it wrecks the fluid).
+    fn check_marker_speed(&self) -> Result<(), CapsuleError> {
+        let limit = capsim_lattice::fluid::DIVERGENCE_SPEED;
+        let mut worst = 0.0f64;
+        for (p, q) in self.positions.iter().zip(&self.previous) {
+            let d = *p - *q;
+            let d2 = d.x * d.x + d.y * d.y + d.z * d.z;
+            if d2.is_nan() {
+                worst = f64::NAN;
+                break;
+            }
+            if d2 > limit * limit {
+                worst = worst.max(d2.sqrt());
+            }
+        }
+        if worst == 0.0 {
+            return Ok(());
+        }
+        Err(CapsuleError::Diverged {
+            step: self.steps,
+            gamma_t: self.gamma_t(),
+            what: format!(
+                "a membrane node moved {worst:.3} Δx in one step (limit {limit}): the explicit \
+                 membrane–fluid coupling blew up"
+            ),
+            advice: "lower the lattice velocity u (smaller steps), raise the resolution, or \
+                     lower the forcing (amplitude); strong pulsation (A ≳ 4) at Ca ≈ 1 deforms \
+                     the capsule beyond what the coarse explicit scheme resolves",
+        })
     }
 
     /// Radial position r/R of the centroid now.
@@ -1000,6 +1042,11 @@ impl<T: Real> CapsuleInTube<T> {
             centroid_over_r: [dx / r, dy / r, c.z / r],
             volume_error: m.volume / self.volume0 - 1.0,
             area_error: self.membrane.area(&self.positions) / self.area0 - 1.0,
+            membrane_energy: {
+                let en = self.membrane.energies(&self.positions)?;
+                let a0 = self.units.a0;
+                (en.elastic + en.bending) / (self.membrane.params.elastic.gs * a0 * a0)
+            },
         })
     }
 }

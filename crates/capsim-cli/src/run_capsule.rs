@@ -12,7 +12,8 @@ use std::path::Path;
 use std::time::Instant;
 
 /// Header of the capsule `timeseries.csv` (units in the names).
-pub const HEADER: &str = "gamma_t,r_over_R,D12,x_over_R,y_over_R,z_over_R,volume_error,area_error";
+pub const HEADER: &str =
+    "gamma_t,r_over_R,D12,x_over_R,y_over_R,z_over_R,volume_error,area_error,membrane_energy";
 
 /// What `summary.json` holds for a capsule run.
 #[derive(Debug, Serialize)]
@@ -140,7 +141,7 @@ fn drive<T: Real>(
     let write_row = |csv: &mut std::io::BufWriter<std::fs::File>, o: &Observation| {
         writeln!(
             csv,
-            "{:.6},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.3e},{:.3e}",
+            "{:.6},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.3e},{:.3e},{:.6e}",
             o.gamma_t,
             o.r_over_r,
             o.d12,
@@ -148,7 +149,8 @@ fn drive<T: Real>(
             o.centroid_over_r[1],
             o.centroid_over_r[2],
             o.volume_error,
-            o.area_error
+            o.area_error,
+            o.membrane_energy
         )
     };
     let tty = std::io::stderr().is_terminal();
