@@ -59,7 +59,7 @@ fn main() {
         ..Default::default()
     };
     let g = [0.0, 0.0, units.body_force];
-    let mut time_fluid = |label: &str, force_field: bool, relax: bool| {
+    let time_fluid = |label: &str, force_field: bool, relax: bool| {
         let mut f = Fluid::<f32>::new(geom.clone(), cfg).unwrap();
         if force_field {
             f.enable_force_field();
