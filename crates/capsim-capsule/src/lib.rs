@@ -925,6 +925,12 @@ impl<T: Real> CapsuleInTube<T> {
         })
     }
 
+    /// Largest fluid speed |u| over the lattice now (Δx/Δt; the run stops above 0.3). One
+    /// pass over the field: call it at output intervals, not every step.
+    pub fn max_lattice_speed(&self) -> f64 {
+        self.fluid.stats(self.forcing.force()).max_speed
+    }
+
     /// Radial position r/R of the centroid now.
     pub fn r_over_r(&self) -> f64 {
         let c = self.membrane.moments(&self.positions).centroid;

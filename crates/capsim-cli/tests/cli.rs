@@ -299,7 +299,7 @@ fn capsule_scenes_run_shortened() {
         let mut lines = csv.lines();
         assert_eq!(
             lines.next(),
-            Some("gamma_t,r_over_R,D12,x_over_R,y_over_R,z_over_R,volume_error,area_error,membrane_energy")
+            Some("gamma_t,r_over_R,D12,x_over_R,y_over_R,z_over_R,volume_error,area_error,membrane_energy,max_lattice_speed")
         );
         let rows: Vec<Vec<f64>> = lines
             .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
