@@ -335,7 +335,7 @@ fn drive<T: Real>(scene: &Scene, plan: &Plan, origin: &str, out: &Path) -> Resul
             forcing.advance(1.0);
         }
         step += chunk;
-        if step % plan.output_steps == 0 || step == plan.steps {
+        if step.is_multiple_of(plan.output_steps) || step == plan.steps {
             last = sample(&fluid, &forcing, &mut csv, &mut fit)?;
             if progress {
                 let el = start.elapsed().as_secs_f64();
