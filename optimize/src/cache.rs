@@ -217,6 +217,7 @@ mod tests {
             result: Some(SimResult {
                 migration_time: t,
                 path_length: None,
+                peak_d12: None,
             }),
             failure: None,
             wall_s: 0.0,

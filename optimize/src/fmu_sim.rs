@@ -164,6 +164,8 @@ impl FmuSimulator {
                     Ok(None)
                 }
             };
+        let has_d12 = inst.variable("D12").is_ok();
+        let mut peak_d12: Option<f64> = None;
         let mut xy_prev = read_xy(&mut inst)?;
         let mut path = xy_prev.map(|_| 0.0);
         let steps = (req.t_max / req.step - 1e-9).ceil().max(1.0) as u64;
@@ -197,6 +199,10 @@ impl FmuSimulator {
                 )));
             }
             let xy = read_xy(&mut inst)?;
+            if has_d12 {
+                let d = inst.get_real("D12")?;
+                peak_d12 = Some(peak_d12.map_or(d, |p: f64| p.max(d)));
+            }
             let own = threshold.and_then(|thr| interpolate_crossing(t_prev, r_prev, t, r, thr));
             let fmu_time = if self.has_migration_time {
                 Some(inst.get_real("migration_time")?).filter(|m| *m >= 0.0)
@@ -224,6 +230,7 @@ impl FmuSimulator {
         Ok(SimResult {
             migration_time: crossing,
             path_length: path,
+            peak_d12,
         })
     }
 }

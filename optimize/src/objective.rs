@@ -38,6 +38,10 @@ pub struct SimResult {
     /// Radial path length L*/R of the centroid until T* (or the end), if the model exposes
     /// the centroid position.
     pub path_length: Option<f64>,
+    /// Largest `D12` seen at the communication points until T* (or the end), if the model
+    /// has a `D12` output.
+    #[serde(default)]
+    pub peak_d12: Option<f64>,
 }
 
 /// Why a simulation produced no result (an FMU error, a discarded step, divergence).

@@ -42,7 +42,7 @@ fn opt(v: Option<f64>) -> String {
 /// Write every evaluation as CSV (one row each, in completion order).
 pub fn write_evaluations_csv(path: &Path, evals: &[Evaluation]) -> Result<(), ReportError> {
     let mut s = String::from(
-        "phase,amplitude,frequency,log10_frequency,migration_time,t_steady,ratio,status,path_length,v_star,t_max,wall_s,cached,params,reason\n",
+        "phase,amplitude,frequency,log10_frequency,migration_time,t_steady,ratio,status,path_length,v_star,peak_d12,t_max,wall_s,cached,params,reason\n",
     );
     for e in evals {
         let params = e
@@ -58,7 +58,7 @@ pub fn write_evaluations_csv(path: &Path, evals: &[Evaluation]) -> Result<(), Re
             .replace('"', "'")
             .replace('\n', " | ");
         s.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{:.3},{},\"{}\",\"{}\"\n",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{:.3},{},\"{}\",\"{}\"\n",
             e.phase.as_str(),
             e.amplitude,
             e.frequency,
@@ -69,6 +69,7 @@ pub fn write_evaluations_csv(path: &Path, evals: &[Evaluation]) -> Result<(), Re
             e.status.as_str(),
             opt(e.path_length),
             opt(e.v_star),
+            opt(e.peak_d12),
             e.t_max,
             e.wall_s,
             e.cached,

@@ -92,6 +92,8 @@ pub struct Evaluation {
     pub reason: Option<String>,
     /// Radial path length L*/R until T*, if the model exposes the centroid.
     pub path_length: Option<f64>,
+    /// Largest D12 until T* (or the end), if the model has a `D12` output.
+    pub peak_d12: Option<f64>,
     /// Migration speed V* = L*/(T* Vmax) = L*/(4 T*) (γ̇m = Vmax/(4R)).
     pub v_star: Option<f64>,
     /// Wall time of the simulation (s; the original run's when cached).
@@ -306,6 +308,7 @@ impl<'a> Evaluator<'a> {
             status,
             reason: reason.clone(),
             path_length,
+            peak_d12: out.as_ref().ok().and_then(|r| r.peak_d12),
             v_star: v_star(path_length, migration_time),
             wall_s,
             cached,
@@ -373,6 +376,7 @@ impl<'a> Evaluator<'a> {
             status,
             reason,
             path_length,
+            peak_d12: out.as_ref().ok().and_then(|r| r.peak_d12),
             v_star: v_star(path_length, migration_time),
             wall_s,
             cached,

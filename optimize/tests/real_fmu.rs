@@ -64,6 +64,22 @@ fn the_real_fmu_runs_end_to_end_at_the_coarsest_resolution() {
     for f in ["evaluations.csv", "result.json", "ratio_vs_frequency.svg"] {
         assert!(report.join(f).is_file(), "{f} missing");
     }
+    // The capsule deforms as it moves: every finished run reports a positive peak D12.
+    let csv = std::fs::read_to_string(report.join("evaluations.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = header
+        .iter()
+        .position(|h| *h == "peak_d12")
+        .expect("peak_d12 column");
+    let status = header.iter().position(|h| *h == "status").unwrap();
+    for l in lines {
+        let f: Vec<&str> = l.split(',').collect();
+        if f[status] == "ok" {
+            let d: f64 = f[col].parse().unwrap();
+            assert!(d > 0.0 && d < 1.0, "peak D12 {d} in {l}");
+        }
+    }
     let (second, _) = run();
     assert_eq!(second["simulations"].as_u64(), Some(0));
     assert_eq!(second["f_opt"].as_f64(), Some(f_opt));

@@ -26,6 +26,7 @@ fn bump(req: &SimRequest) -> Result<SimResult, SimFailure> {
     Ok(SimResult {
         migration_time: (t <= req.t_max).then_some(t),
         path_length: Some(r0 - thr),
+        peak_d12: None,
     })
 }
 
@@ -88,6 +89,7 @@ fn brent_finds_an_off_grid_parabola_minimum() {
         Ok(SimResult {
             migration_time: Some(10.0 * ratio),
             path_length: None,
+            peak_d12: None,
         })
     });
     for tol in [0.02, 0.005] {
@@ -118,6 +120,7 @@ fn failures_are_penalized_and_the_search_goes_on() {
             return Ok(SimResult {
                 migration_time: None,
                 path_length: None,
+                peak_d12: None,
             });
         }
         if req.frequency > 0.3 && req.frequency <= 1.0 {
@@ -328,6 +331,7 @@ fn multi_fidelity_scans_coarse_and_refines_fine() {
         Ok(SimResult {
             migration_time: Some(t),
             path_length: None,
+            peak_d12: None,
         })
     });
     let mut fine = BTreeMap::new();
@@ -360,6 +364,7 @@ fn a_failing_baseline_or_scan_stops_with_a_clear_error() {
         Ok(SimResult {
             migration_time: None,
             path_length: None,
+            peak_d12: None,
         })
     });
     let cache = Cache::in_memory();
@@ -456,6 +461,7 @@ fn a_minimum_beyond_the_range_is_reported_at_the_edge() {
         Ok(SimResult {
             migration_time: Some(2.0 * ratio),
             path_length: None,
+            peak_d12: None,
         })
     });
     let cfg = SearchConfig {
