@@ -62,8 +62,10 @@ impl ShearRun {
 }
 
 /// Result of a shear run.
-#[derive(Debug, Clone, Copy, Serialize)]
+#[derive(Debug, Clone, Serialize)]
 pub struct ShearResult {
+    /// (γ̇ t, D12, inclination in degrees) every 0.05 of strain (and at the end).
+    pub history: Vec<[f64; 3]>,
     /// Steady D12 in the shear plane (mean over the averaging window).
     pub d12: f64,
     /// Inclination of the long axis from the flow direction, degrees.
@@ -123,6 +125,8 @@ pub fn run_shear(p: &ShearRun) -> Result<ShearResult, CapsuleError> {
     let (mut sum_d, mut sum_a, mut count, mut dv_max) = (0.0, 0.0, 0u64, 0.0f64);
     let zero = [0.0; 3];
     let mut times = crate::PhaseTimes::default();
+    let mut history = Vec::new();
+    let every = ((0.05 / shear_rate).round() as u64).max(1);
     for step in 1..=steps {
         fluid.step(zero);
         let mut state = CoupledState {
@@ -142,7 +146,12 @@ pub fn run_shear(p: &ShearRun) -> Result<ShearResult, CapsuleError> {
             None,
             &mut times,
         )?;
-        if step % 20 == 0 || step == steps {
+        if step.is_multiple_of(every) || step == steps {
+            let e = membrane.ellipsoid(&positions)?;
+            let s = e.shear(Vec3::new(0.0, 0.0, 1.0), Vec3::new(1.0, 0.0, 0.0));
+            history.push([step as f64 * shear_rate, s.d12, s.inclination.to_degrees()]);
+        }
+        if step.is_multiple_of(20) || step == steps {
             fluid.check(zero)?;
             let m = membrane.moments(&positions);
             dv_max = dv_max.max((m.volume / v0 - 1.0).abs());
@@ -157,6 +166,7 @@ pub fn run_shear(p: &ShearRun) -> Result<ShearResult, CapsuleError> {
         }
     }
     Ok(ShearResult {
+        history,
         d12: sum_d / count.max(1) as f64,
         inclination_deg: sum_a / count.max(1) as f64,
         max_volume_error: dv_max,

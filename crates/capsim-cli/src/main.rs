@@ -10,6 +10,7 @@
 mod report;
 mod run;
 mod run_capsule;
+mod run_shear;
 
 /// Set by the Ctrl-C handler; run loops stop at the next output interval and keep their
 /// files.
@@ -217,6 +218,16 @@ fn real_main(cli: Cli) -> Result<bool> {
             };
             if let Some(t) = threads {
                 s.numerics.threads = t;
+            }
+            if s.kind == scene::SceneKind::Shear {
+                let n = match s.numerics.threads {
+                    0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+                    n => n,
+                };
+                return run_shear::run(&s, &origin, &out, n, end_time).map(|_| true);
+            }
+            if s.shear.is_some() {
+                anyhow::bail!("scene {origin}: a [shear] section needs kind = \"shear\"");
             }
             if let Some(t) = end_time {
                 s.run.end_time = t;

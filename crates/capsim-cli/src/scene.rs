@@ -69,6 +69,100 @@ pub enum SceneKind {
     /// Pressure-driven (optionally pulsatile) flow in a periodic circular tube.
     #[default]
     Tube,
+    /// One capsule in simple shear between two sliding walls (the validation scene of
+    /// Ramanujan & Pozrikidis 1998); its parameters are in `[shear]`.
+    Shear,
+}
+
+/// `[shear]`: the simple-shear validation scene (capsim-capsule's `ShearRun`), lattice
+/// units. Defaults: `ShearRun::validation(8, 0.15)`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ShearSection {
+    /// Capsule radius a (Δx). Range [3, 40].
+    pub radius: f64,
+    /// Capillary number µ γ̇ a / Gs. Range (0, 10].
+    pub capillary: f64,
+    /// `"neo-hookean"` (the reference data's law) or `"skalak"`.
+    pub law: ShearLaw,
+    /// Skalak C (with `law = "skalak"`). Range [0, 1e4].
+    pub skalak_c: f64,
+    /// Channel width H over a. Range [3, 40].
+    pub width_over_a: f64,
+    /// Periodic length in y and z over a. Range [3, 40].
+    pub length_over_a: f64,
+    /// Wall speed U (lattice units); γ̇ = 2U/H. Range (0, 0.1].
+    pub wall_speed: f64,
+    /// Relaxation time τ. Range (0.5, 100].
+    pub tau: f64,
+    /// Run length γ̇ t. Range (0, 100].
+    pub end_strain: f64,
+    /// Steady D12 = mean over the last `average_strain` of γ̇ t. Range (0, end_strain].
+    pub average_strain: f64,
+}
+
+/// Membrane law of the shear scene.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ShearLaw {
+    /// Neo-Hookean.
+    NeoHookean,
+    /// Skalak with `skalak_c`.
+    Skalak,
+}
+
+impl Default for ShearSection {
+    fn default() -> Self {
+        let v = capsim_capsule::shear::ShearRun::validation(8.0, 0.15);
+        Self {
+            radius: v.radius,
+            capillary: v.capillary,
+            law: ShearLaw::NeoHookean,
+            skalak_c: 1.0,
+            width_over_a: v.width_over_a,
+            length_over_a: v.length_over_a,
+            wall_speed: v.wall_speed,
+            tau: v.tau,
+            end_strain: v.end_strain,
+            average_strain: v.average_strain,
+        }
+    }
+}
+
+impl ShearSection {
+    /// Check every value; the run description.
+    pub fn run(&self, threads: usize) -> Result<capsim_capsule::shear::ShearRun, SceneError> {
+        range("shear.radius", self.radius, 3.0, 40.0, Closed)?;
+        range("shear.capillary", self.capillary, 0.0, 10.0, Open)?;
+        range("shear.skalak_c", self.skalak_c, 0.0, 1e4, Closed)?;
+        range("shear.width_over_a", self.width_over_a, 3.0, 40.0, Closed)?;
+        range("shear.length_over_a", self.length_over_a, 3.0, 40.0, Closed)?;
+        range("shear.wall_speed", self.wall_speed, 0.0, 0.1, Open)?;
+        range("shear.tau", self.tau, 0.5, 100.0, Open)?;
+        range("shear.end_strain", self.end_strain, 0.0, 100.0, Open)?;
+        range(
+            "shear.average_strain",
+            self.average_strain,
+            0.0,
+            self.end_strain,
+            Open,
+        )?;
+        Ok(capsim_capsule::shear::ShearRun {
+            radius: self.radius,
+            width_over_a: self.width_over_a,
+            length_over_a: self.length_over_a,
+            capillary: self.capillary,
+            wall_speed: self.wall_speed,
+            tau: self.tau,
+            end_strain: self.end_strain,
+            average_strain: self.average_strain,
+            threads: threads.max(1),
+            law: match self.law {
+                ShearLaw::NeoHookean => capsim_membrane::Law::NeoHookean,
+                ShearLaw::Skalak => capsim_membrane::Law::Skalak { c: self.skalak_c },
+            },
+        })
+    }
 }
 
 /// A whole scene file.
@@ -96,6 +190,9 @@ pub struct Scene {
     /// The capsule (absent: fluid-only scene; the fluid pays nothing for it).
     #[serde(default)]
     pub capsule: Option<CapsuleSection>,
+    /// The shear scene (`kind = "shear"` only).
+    #[serde(default)]
+    pub shear: Option<ShearSection>,
 }
 
 /// `[capsule]`: the membrane and its start (defaults: the paper's values).

@@ -45,6 +45,14 @@ fn read_csv(path: &Path) -> Vec<[f64; 4]> {
         .collect()
 }
 
+/// Whether a scene file is of kind "shear".
+fn is_shear(path: &Path) -> bool {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .any(|l| l.trim() == "kind = \"shear\"")
+}
+
 /// Whether a scene file has a `[capsule]` section (a line starting with it).
 fn has_capsule(path: &Path) -> bool {
     std::fs::read_to_string(path)
@@ -94,8 +102,8 @@ fn every_shipped_scene_runs_shortened() {
             continue;
         }
         found += 1;
-        if has_capsule(&path) {
-            continue; // coupled scenes: `capsule_scenes_run_shortened`
+        if has_capsule(&path) || is_shear(&path) {
+            continue; // coupled and shear scenes: their own tests below
         }
         let stem = path.file_stem().unwrap().to_str().unwrap().to_string();
         let out = scratch(&format!("scene-{stem}"));
@@ -388,4 +396,47 @@ fn preset_sets_its_keys_and_refuses_to_share_them() {
     let s = summary.to_string();
     assert!(s.contains("\"resolution\":8.0"), "{s}");
     assert!(s.contains("\"integrator\":\"euler\""), "{s}");
+}
+
+#[test]
+fn shear_scenes_run_shortened() {
+    let mut found = 0;
+    for entry in std::fs::read_dir(scenes_dir()).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().and_then(|e| e.to_str()) != Some("toml") || !is_shear(&path) {
+            continue;
+        }
+        found += 1;
+        let stem = path.file_stem().unwrap().to_str().unwrap().to_string();
+        let out = scratch(&format!("shear-{stem}"));
+        let o = capsim(&[
+            "run",
+            path.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--end-time",
+            "0.2",
+            "--threads",
+            "2",
+        ]);
+        assert!(o.status.success(), "{stem}: {}", text(&o.stderr));
+        let csv = std::fs::read_to_string(out.join("timeseries.csv")).unwrap();
+        let mut lines = csv.lines();
+        assert_eq!(lines.next(), Some("gamma_t,D12,inclination_deg"));
+        let rows: Vec<Vec<f64>> = lines
+            .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
+            .collect();
+        assert!(rows.len() >= 3, "{stem}: {} rows", rows.len());
+        // The capsule starts deforming at once: D12 grows from 0 and stays finite.
+        let last = rows.last().unwrap();
+        assert!((last[0] - 0.2).abs() < 0.01, "{last:?}");
+        assert!(last[1] > 0.0 && last[1] < 1.0, "{last:?}");
+        let sum = read_json(&out.join("summary.json"));
+        assert!(sum["reference_d12_ramanujan_pozrikidis"].as_f64().unwrap() > 0.0);
+        assert!(sum["max_volume_error"].as_f64().unwrap() < 1e-5);
+    }
+    assert_eq!(
+        found, 3,
+        "scenes/shear-ca0.075.toml, -ca0.15.toml, -ca0.6.toml"
+    );
 }
