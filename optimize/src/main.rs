@@ -46,6 +46,11 @@ struct Common {
     /// Shorthand for --set resolution=N (lattice nodes per capsule diameter).
     #[arg(long, value_name = "N")]
     resolution: Option<u32>,
+    /// Accuracy preset of the capsim FMU: fast (resolution 8, Euler), balanced (12, RK4: the
+    /// FMU's defaults) or fine (24, RK4); shorthand for --set preset=1|2|3. Each preset's
+    /// measured error and cost: docs/accuracy.md.
+    #[arg(long, value_name = "NAME", value_parser = ["fast", "balanced", "fine"])]
+    preset: Option<String>,
     /// Shorthand for --set threads=N (solver threads inside one simulation).
     #[arg(long, value_name = "N")]
     threads: Option<u32>,
@@ -197,6 +202,17 @@ fn setup(c: &Common) -> Result<Setup> {
     if let Some(t) = c.threads {
         params.insert("threads".into(), t as f64);
     }
+    if let Some(p) = &c.preset {
+        if c.resolution.is_some() {
+            bail!("--preset {p} sets the resolution: drop --resolution or the preset");
+        }
+        let n = match p.as_str() {
+            "fast" => 1.0,
+            "balanced" => 2.0,
+            _ => 3.0,
+        };
+        params.insert("preset".into(), n);
+    }
     let sim = FmuSimulator::new(fmu, &params, c.threshold, c.fmu_log)
         .with_context(|| format!("the FMU {} cannot be optimized", fmu_path.display()))?;
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
@@ -318,6 +334,10 @@ fn run_search(a: &SearchArgs) -> Result<()> {
     let mut scan_params = None;
     if let Some(r) = a.scan_resolution {
         let mut p = s.params.clone();
+        // A preset would override the scan's resolution: the scan runs custom settings.
+        if p.remove("preset").is_some_and(|v| v != 0.0) {
+            bail!("--scan-resolution with --preset: the preset fixes the resolution; use --resolution N --scan-resolution M instead");
+        }
         p.insert("resolution".into(), r as f64);
         scan_params = Some(p);
     }
