@@ -103,6 +103,9 @@ enum StudyKind {
         /// Tiny version (CI test of the command; the numbers mean nothing).
         #[arg(long)]
         quick: bool,
+        /// Rewrite the report from a finished study's accuracy.json (no runs).
+        #[arg(long, value_name = "JSON")]
+        from: Option<PathBuf>,
     },
 }
 
@@ -277,23 +280,43 @@ fn real_main(cli: Cli) -> Result<bool> {
                     jobs,
                     end_time,
                     quick,
+                    from,
                 },
         } => {
-            let mut cases = study::cases(quick);
-            eprintln!("study accuracy: {} runs, {jobs} at a time", cases.len());
             let t0 = std::time::Instant::now();
-            study::run_all(&mut cases, jobs, if quick { 0.3 } else { end_time });
+            let cases = match &from {
+                Some(path) => {
+                    let text = std::fs::read_to_string(path)
+                        .with_context(|| format!("cannot read {}", path.display()))?;
+                    serde_json::from_str::<Vec<study::Case>>(&text)
+                        .with_context(|| format!("{} is not a study result", path.display()))?
+                }
+                None => {
+                    let mut cases = study::cases(quick);
+                    eprintln!("study accuracy: {} runs, {jobs} at a time", cases.len());
+                    study::run_all(&mut cases, jobs, if quick { 0.3 } else { end_time });
+                    cases
+                }
+            };
             std::fs::create_dir_all(&out)?;
             let command = format!(
                 "capsim study accuracy --jobs {jobs} --end-time {end_time}{}",
                 if quick { " --quick" } else { "" }
             );
-            let machine = format!(
-                "{} cores, {:.0} s in all",
-                std::thread::available_parallelism().map_or(0, |n| n.get()),
-                t0.elapsed().as_secs_f64()
-            );
-            let md = study::markdown(&cases, &command, &machine) + &study::ratio_table(&cases);
+            let machine = match &from {
+                Some(p) => format!(
+                    "the machine of the original run (this report was rewritten from {} with --from)",
+                    p.display()
+                ),
+                None => format!(
+                    "{} cores, {:.0} s in all",
+                    std::thread::available_parallelism().map_or(0, |n| n.get()),
+                    t0.elapsed().as_secs_f64()
+                ),
+            };
+            let md = study::markdown(&cases, &command, &machine)
+                + &study::ratio_table(&cases)
+                + &study::preset_table(&cases);
             std::fs::write(out.join("accuracy.md"), &md)?;
             std::fs::write(
                 out.join("accuracy.json"),

@@ -432,6 +432,59 @@ capsim-opt minimizes T*(A, f*)/T*_steady. At A = 1, f* = 0.01, per resolution:
     m
 }
 
+/// The accuracy presets with their measured errors: fast ≈ the resolution-8 runs (its
+/// explicit Euler is measured separately, in the steady group), balanced = the default,
+/// fine = the reference.
+pub fn preset_table(cases: &[Case]) -> String {
+    let pick = |group: &str, res: f64| {
+        cases.iter().find(|c| {
+            c.group == group
+                && c.params.resolution == res
+                && (c.knob == "resolution" || c.knob == "reference")
+        })
+    };
+    let mut m = String::from(
+        "\n## Presets\n\nThe presets of scenes (`numerics.preset`), the FMU (`preset`) and capsim-opt (`--preset`), with the errors measured above (steady and pulsatile groups; the objective is T*(A = 1, f* = 0.01)/T*_steady). `fast` also switches to explicit Euler, whose own effect is in the steady table.\n\n| preset | settings | ΔT* steady | ΔT* pulsatile | max\\|Δr/R\\| steady | wall time steady (s) | cost against balanced |\n|---|---|---|---|---|---|---|\n",
+    );
+    let base_wall = pick("steady", 12.0)
+        .and_then(|c| c.result.as_ref())
+        .map(|r| r.wall_s);
+    for preset in capsim_capsule::Preset::ALL {
+        let st = preset.settings();
+        let (s, p) = (
+            pick("steady", st.resolution),
+            pick("pulsatile", st.resolution),
+        );
+        let err = |c: Option<&Case>| {
+            c.and_then(|c| errors(c, cases))
+                .map_or("(reference)".to_string(), |e| {
+                    format!("{:+.1} %", 100.0 * e.migration_time)
+                })
+        };
+        let dr = s
+            .and_then(|c| errors(c, cases))
+            .map_or("(reference)".to_string(), |e| format!("{:.4}", e.r_over_r));
+        let wall = s.and_then(|c| c.result.as_ref()).map(|r| r.wall_s);
+        let _ = writeln!(
+            m,
+            "| {} | resolution {}, {:?}, u = {} | {} | {} | {} | {} | {} |",
+            preset.name(),
+            st.resolution,
+            st.integrator,
+            st.lattice_velocity,
+            err(s),
+            err(p),
+            dr,
+            wall.map_or("—".into(), |w| format!("{w:.0}")),
+            match (wall, base_wall) {
+                (Some(w), Some(b)) if b > 0.0 => format!("{:.2}×", w / b),
+                _ => "—".into(),
+            }
+        );
+    }
+    m
+}
+
 /// The Pareto plot: max|Δr/R| against wall time, per group (SVG).
 pub fn pareto_svg(cases: &[Case], path: &Path) -> Result<()> {
     use plotters::prelude::*;
