@@ -301,7 +301,8 @@ pub struct Errors {
 
 /// The errors of `c` against the case labelled `c.reference` in `all`.
 pub fn errors(c: &Case, all: &[Case]) -> Option<Errors> {
-    let r = c.result.as_ref()?;
+    // A run that stopped early has no comparable history.
+    let r = c.result.as_ref().filter(|r| r.stopped.is_none())?;
     let reference = all
         .iter()
         .find(|x| x.label == c.reference)?
@@ -548,6 +549,7 @@ pub fn pareto_svg(cases: &[Case], path: &Path) -> Result<()> {
     }
     chart
         .configure_series_labels()
+        .position(SeriesLabelPosition::LowerLeft)
         .background_style(WHITE.mix(0.8))
         .border_style(BLACK)
         .draw()?;
