@@ -158,9 +158,7 @@ fn stripped(binary: &[u8], target: &Path) -> Option<Vec<u8>> {
 }
 
 fn esc(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
+    fmi2_export::vars::escape(s)
 }
 
 /// documentation/index.html from the variable table.

@@ -140,21 +140,11 @@ pub fn couple_after_fluid_step<T: Real>(
 ) -> Result<(), CapsuleError> {
     // The interpolation runs in parallel only on a worker of the fluid's own pool; with one
     // thread the fluid has no pool and everything runs on the calling thread.
-    match fluid.thread_pool() {
-        Some(pool) if rayon::current_thread_index().is_none() => pool.install(|| {
-            couple_on_this_thread(
-                state,
-                fluid,
-                membrane,
-                geom,
-                ibm,
-                integrator,
-                uniform_force,
-                repulsion,
-                times,
-            )
-        }),
-        _ => couple_on_this_thread(
+    let pool = fluid
+        .thread_pool()
+        .filter(|_| rayon::current_thread_index().is_none());
+    let mut run = move || {
+        couple_on_this_thread(
             state,
             fluid,
             membrane,
@@ -164,7 +154,11 @@ pub fn couple_after_fluid_step<T: Real>(
             uniform_force,
             repulsion,
             times,
-        ),
+        )
+    };
+    match pool {
+        Some(pool) => pool.install(run),
+        None => run(),
     }
 }
 

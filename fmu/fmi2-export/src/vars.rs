@@ -380,7 +380,8 @@ impl Values {
     }
 }
 
-fn escape(s: &str) -> String {
+/// `s` with the five XML special characters escaped (also fine for HTML text).
+pub fn escape(s: &str) -> String {
     let mut o = String::with_capacity(s.len());
     for c in s.chars() {
         match c {
