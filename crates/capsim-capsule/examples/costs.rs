@@ -84,46 +84,68 @@ fn main() {
         );
         ms
     };
-    time_fluid("fluid only (uniform force)", false, false);
-    time_fluid("fluid + per-node force field", true, false);
-    time_fluid("fluid + force field + relaxation field", true, true);
-    time_capsule("capsule, steady, lambda = 1 (default)", p, steps);
-    time_capsule(
+    // Three rounds over all configurations, the minimum of each: the machine is shared, so
+    // a single pass mixes configuration differences with load changes.
+    let mut best = [f64::INFINITY; 9];
+    let labels = [
+        "fluid only (uniform force)",
+        "fluid + per-node force field",
+        "fluid + force field + relaxation field",
+        "capsule, steady, lambda = 1 (default)",
         "capsule, pulsatile A = 1, f* = 0.01",
-        CapsuleParams {
-            amplitude: 1.0,
-            ..p
-        },
-        steps,
-    );
-    time_capsule(
         "capsule, no bending (kb = 0)",
-        CapsuleParams { bending: 0.0, ..p },
-        steps,
-    );
-    time_capsule(
         "capsule, lambda = 5 (indicator every 10 steps)",
-        CapsuleParams {
-            viscosity_ratio: 5.0,
-            ..p
-        },
-        steps,
-    );
-    time_capsule(
         "capsule, lambda = 5 (indicator every step)",
-        CapsuleParams {
-            viscosity_ratio: 5.0,
-            indicator_interval: 1,
-            ..p
-        },
-        steps,
-    );
-    time_capsule(
         "capsule, explicit Euler",
-        CapsuleParams {
-            integrator: capsim_capsule::Integrator::Euler,
-            ..p
-        },
-        steps,
-    );
+    ];
+    for round in 0..3 {
+        println!("-- round {}", round + 1);
+        let ms = [
+            time_fluid(labels[0], false, false),
+            time_fluid(labels[1], true, false),
+            time_fluid(labels[2], true, true),
+            time_capsule(labels[3], p, steps),
+            time_capsule(
+                labels[4],
+                CapsuleParams {
+                    amplitude: 1.0,
+                    ..p
+                },
+                steps,
+            ),
+            time_capsule(labels[5], CapsuleParams { bending: 0.0, ..p }, steps),
+            time_capsule(
+                labels[6],
+                CapsuleParams {
+                    viscosity_ratio: 5.0,
+                    ..p
+                },
+                steps,
+            ),
+            time_capsule(
+                labels[7],
+                CapsuleParams {
+                    viscosity_ratio: 5.0,
+                    indicator_interval: 1,
+                    ..p
+                },
+                steps,
+            ),
+            time_capsule(
+                labels[8],
+                CapsuleParams {
+                    integrator: capsim_capsule::Integrator::Euler,
+                    ..p
+                },
+                steps,
+            ),
+        ];
+        for (b, m) in best.iter_mut().zip(ms) {
+            *b = b.min(m);
+        }
+    }
+    println!("-- minimum of 3 rounds (ms per step)");
+    for (l, b) in labels.iter().zip(best) {
+        println!("{l:<48} {b:7.3}  ({:.2}× the default capsule)", b / best[3]);
+    }
 }
