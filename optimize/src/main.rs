@@ -379,16 +379,8 @@ fn run_search(a: &SearchArgs) -> Result<()> {
     let result = result?;
     let evals = eval.evaluations();
 
-    std::fs::create_dir_all(&a.common.report).with_context(|| {
-        format!(
-            "cannot create the report directory {}",
-            a.common.report.display()
-        )
-    })?;
-    let mut json = serde_json::to_value(&result)?;
+    let mut json = report_json(&s, &a.common.report, &result)?;
     let obj = json.as_object_mut().expect("an object");
-    obj.insert("fmu".into(), s.fmu_path.display().to_string().into());
-    obj.insert("model".into(), s.sim.identity().into());
     obj.insert(
         "resolution".into(),
         cfg.params.get("resolution").copied().into(),
@@ -485,16 +477,7 @@ fn run_sweep(a: &SweepArgs) -> Result<()> {
     let result = search::sweep(&eval, &cfg);
     table.bar.finish_and_clear();
     let result = result?;
-    std::fs::create_dir_all(&a.common.report).with_context(|| {
-        format!(
-            "cannot create the report directory {}",
-            a.common.report.display()
-        )
-    })?;
-    let mut json = serde_json::to_value(&result)?;
-    let obj = json.as_object_mut().expect("an object");
-    obj.insert("fmu".into(), s.fmu_path.display().to_string().into());
-    obj.insert("model".into(), s.sim.identity().into());
+    let json = report_json(&s, &a.common.report, &result)?;
     report::write_json(&a.common.report.join("result.json"), &json)?;
     let evals = eval.evaluations();
     report::write_evaluations_csv(&a.common.report.join("evaluations.csv"), &evals)?;
@@ -513,6 +496,21 @@ fn run_sweep(a: &SweepArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// Create the report directory; the result as a JSON object with the FMU's path and identity.
+fn report_json(
+    s: &Setup,
+    report: &std::path::Path,
+    result: &impl serde::Serialize,
+) -> Result<serde_json::Value> {
+    std::fs::create_dir_all(report)
+        .with_context(|| format!("cannot create the report directory {}", report.display()))?;
+    let mut json = serde_json::to_value(result)?;
+    let obj = json.as_object_mut().expect("an object");
+    obj.insert("fmu".into(), s.fmu_path.display().to_string().into());
+    obj.insert("model".into(), s.sim.identity().into());
+    Ok(json)
 }
 
 fn main() {
