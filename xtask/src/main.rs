@@ -12,7 +12,7 @@
 //! half an FMU.
 
 use anyhow::{bail, Context, Result};
-use fmi2_export::{Causality, ModelInfo, Value, Variability};
+use fmi2_export::{Causality, ModelInfo, Value};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -165,18 +165,7 @@ fn esc(s: &str) -> String {
 fn documentation(info: &ModelInfo) -> String {
     let mut rows = String::new();
     for v in info.variables {
-        let causality = match v.causality {
-            Causality::Parameter => "parameter",
-            Causality::Input => "input",
-            Causality::Output => "output",
-            Causality::Local => "local",
-        };
-        let variability = match v.variability {
-            Variability::Fixed => "fixed",
-            Variability::Tunable => "tunable",
-            Variability::Discrete => "discrete",
-            Variability::Continuous => "continuous",
-        };
+        let (causality, variability) = (v.causality.as_str(), v.variability.as_str());
         let (ty, start) = match v.start {
             Value::Real(x) => ("Real", format!("{x}")),
             Value::Integer(x) => ("Integer", format!("{x}")),

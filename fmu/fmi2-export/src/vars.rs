@@ -41,6 +41,30 @@ pub enum Variability {
     Continuous,
 }
 
+impl Causality {
+    /// The attribute value in modelDescription.xml.
+    pub const fn as_str(self) -> &'static str {
+        match self {
+            Causality::Parameter => "parameter",
+            Causality::Input => "input",
+            Causality::Output => "output",
+            Causality::Local => "local",
+        }
+    }
+}
+
+impl Variability {
+    /// The attribute value in modelDescription.xml.
+    pub const fn as_str(self) -> &'static str {
+        match self {
+            Variability::Fixed => "fixed",
+            Variability::Tunable => "tunable",
+            Variability::Discrete => "discrete",
+            Variability::Continuous => "continuous",
+        }
+    }
+}
+
 /// A value of one variable.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub enum Value {
@@ -471,18 +495,7 @@ pub fn model_description(info: &ModelInfo, generation_date: &str) -> String {
     );
     x.push_str("  <ModelVariables>\n");
     for (i, v) in info.variables.iter().enumerate() {
-        let causality = match v.causality {
-            Causality::Parameter => "parameter",
-            Causality::Input => "input",
-            Causality::Output => "output",
-            Causality::Local => "local",
-        };
-        let variability = match v.variability {
-            Variability::Fixed => "fixed",
-            Variability::Tunable => "tunable",
-            Variability::Discrete => "discrete",
-            Variability::Continuous => "continuous",
-        };
+        let (causality, variability) = (v.causality.as_str(), v.variability.as_str());
         let _ = writeln!(
             x,
             "    <!-- index {} -->\n    <ScalarVariable name=\"{}\" valueReference=\"{}\" description=\"{}\" causality=\"{causality}\" variability=\"{variability}\">",
