@@ -482,6 +482,22 @@ mod tests {
     }
 
     #[test]
+    fn const_defaults_are_the_capsule_defaults_with_the_fmu_start() {
+        // D is a const copy (the static table needs const starts): it may differ from
+        // CapsuleParams::default() only in the FMU's documented starts.
+        assert_eq!(
+            D,
+            CapsuleParams {
+                r0_over_r: 0.45,
+                amplitude: 1.0,
+                frequency: 0.01,
+                lattice_velocity: 0.02,
+                ..CapsuleParams::default()
+            }
+        );
+    }
+
+    #[test]
     fn guid_is_a_braced_uuid() {
         assert_eq!(GUID.len(), 38, "{GUID}");
         assert!(GUID.starts_with('{') && GUID.ends_with('}'));
