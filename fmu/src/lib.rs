@@ -83,6 +83,8 @@ pub mod vr {
     pub const INDICATOR_INTERVAL: u32 = 4;
     /// Integer: accuracy preset.
     pub const PRESET: u32 = 5;
+    /// Integer: wall rule of the lattice (1 bouzidi, 2 halfway, 3 cli, 4 cli-plain).
+    pub const WALL_RULE: u32 = 6;
     /// Boolean: migrated (output).
     pub const MIGRATED: u32 = 0;
     /// Boolean: f64 populations.
@@ -124,7 +126,7 @@ const fn default_params() -> CapsuleParams {
 }
 
 /// The variable table (XML order).
-pub static VARIABLES: [Variable; 31] = [
+pub static VARIABLES: [Variable; 32] = [
     Variable::real("amplitude", vr::AMPLITUDE, Input, Continuous, D.amplitude,
         "Pulsation amplitude A = grad p_amp / grad p0 (dimensionless); may change mid-run, the phase stays continuous")
         .unit("1").range(0.0, 10.0),
@@ -187,6 +189,9 @@ pub static VARIABLES: [Variable; 31] = [
     Variable::integer("preset", vr::PRESET, Parameter, Fixed, 0,
         "Accuracy preset: 0 = custom (the parameters as set), 1 = fast (resolution 8, Euler), 2 = balanced (resolution 12, RK4: the defaults), 3 = fine (resolution 24, RK4); a preset overrides resolution, lattice_velocity, rk4 and double_precision (docs/accuracy.md gives each one's error and cost)")
         .range(0.0, 3.0),
+    Variable::integer("wall_rule", vr::WALL_RULE, Parameter, Fixed, 1,
+        "Tube-wall rule of the lattice: 1 = bouzidi (interpolated bounce-back, the default), 2 = halfway bounce-back (robust when the membrane comes within about 2 lattice spacings of the wall: the paper's start r0/R = 0.55 needs it, with lattice_velocity <= 0.01 at resolution 12), 3 = cli, 4 = cli-plain (docs/fluid.md, docs/coupling.md)")
+        .range(1.0, 4.0),
     Variable::boolean("migrated", vr::MIGRATED, Output, Discrete, false,
         "True once r/R has fallen to migration_threshold"),
     Variable::boolean("double_precision", vr::DOUBLE_PRECISION, Parameter, Fixed, false,
@@ -300,6 +305,18 @@ pub fn params_from(values: &Values) -> CapsuleParams {
     }
 }
 
+/// The lattice wall rule for the `wall_rule` parameter (its range, 1–4, is checked by the
+/// export layer before a value is accepted; anything else maps to the default).
+pub fn wall_rule_of(code: i32) -> capsim_capsule::WallRule {
+    use capsim_capsule::WallRule;
+    match code {
+        2 => WallRule::Halfway,
+        3 => WallRule::Cli,
+        4 => WallRule::CliPlain,
+        _ => WallRule::Bouzidi,
+    }
+}
+
 fn custom_params(values: &Values) -> CapsuleParams {
     CapsuleParams {
         resolution: values.integer(vr::RESOLUTION) as f64,
@@ -323,6 +340,7 @@ fn custom_params(values: &Values) -> CapsuleParams {
         },
         indicator_interval: values.integer(vr::INDICATOR_INTERVAL) as u32,
         threads: values.integer(vr::THREADS).max(1) as usize,
+        wall: wall_rule_of(values.integer(vr::WALL_RULE)),
         ..D
     }
 }

@@ -366,6 +366,12 @@ fn value_references_and_bad_values() {
         tiny(&mut i);
     }
     assert!(i.set_integer("resolution", 2).is_err());
+    // wall_rule codes 1–4 only.
+    assert!(i.set_integer("wall_rule", 0).is_err());
+    assert!(i.set_integer("wall_rule", 5).is_err());
+    i.reset().unwrap();
+    tiny(&mut i);
+    i.set_integer("wall_rule", 2).unwrap();
     i.reset().unwrap();
     // Inputs never set: the XML start values.
     tiny(&mut i);
@@ -674,4 +680,6 @@ fn capsule_at_the_wall_stops_with_discard_and_advice() {
     );
     let logs: Vec<String> = i.log_messages().iter().map(|m| m.message.clone()).collect();
     assert!(logs.iter().any(|m| m.contains("wall")), "{logs:?}");
+    // The advice names the remedy and the FMU parameter that selects it.
+    assert!(logs.iter().any(|m| m.contains("wall_rule = 2")), "{logs:?}");
 }

@@ -868,6 +868,23 @@ impl<T: Real> CapsuleInTube<T> {
         Ok(())
     }
 
+    /// What to change when the membrane reached the wall. The interpolated bounce-back rules
+    /// blow the wall-adjacent fluid up when a membrane node comes within about one lattice
+    /// spacing of the wall (density ×2 at the wall node: docs/coupling.md, session 4);
+    /// halfway bounce-back with u ≤ 0.01 runs the paper's start at resolution 12.
+    fn near_wall_advice(&self) -> &'static str {
+        if self.params.wall == WallRule::Halfway {
+            "the capsule reached the wall: lower the lattice velocity u (0.01 or less), raise \
+             the resolution (nodes per capsule diameter) or start the capsule further from the \
+             wall (r0_over_R); docs/coupling.md"
+        } else {
+            "the capsule reached the wall: use the halfway wall (scene numerics.wall = \
+             \"halfway\", FMU wall_rule = 2) with lattice velocity u <= 0.01, which runs the \
+             paper's start r0/R = 0.55 at resolution 12; or start the capsule further from \
+             the wall (r0_over_R); docs/coupling.md"
+        }
+    }
+
     /// Divergence checks: fluid (non-finite, lattice speed), markers outside the fluid,
     /// volume drift.
     pub fn check(&self) -> Result<(), CapsuleError> {
@@ -884,9 +901,7 @@ impl<T: Real> CapsuleInTube<T> {
                         "{e} — with the membrane {:.2} Δx from the wall",
                         out.min_clearance
                     ),
-                    advice: "the capsule reached the wall: raise the resolution or start it \
-                             further from the wall (r0_over_R); near-wall contact at Ca ≈ 1 \
-                             is an open problem of this solver (docs/coupling.md)",
+                    advice: self.near_wall_advice(),
                 });
             }
             return Err(e.into());
@@ -899,8 +914,7 @@ impl<T: Real> CapsuleInTube<T> {
                     "{} membrane nodes left the fluid (deepest {:.2} Δx into the wall)",
                     out.count, out.max_depth
                 ),
-                advice: "raise the resolution (nodes per capsule diameter) or start the capsule \
-                         further from the wall (r0_over_R)",
+                advice: self.near_wall_advice(),
             });
         }
         let v = self.membrane.moments(&self.positions).volume;

@@ -58,9 +58,40 @@ fn paper_start_at_coarse_resolution_stops_with_advice() {
     let msg = e.to_string();
     assert!(matches!(e, CapsuleError::Diverged { .. }), "{msg}");
     assert!(
-        msg.contains("left the fluid") && msg.contains("resolution"),
+        msg.contains("left the fluid") && msg.contains("halfway"),
         "{msg}"
     );
+}
+
+#[test]
+fn paper_start_runs_with_the_halfway_wall_at_low_lattice_velocity() {
+    // The same hard case with the remedy the message names: halfway bounce-back and
+    // u = 0.01. Measured (session 4, resolution 10): the capsule deforms to D12 ≈ 0.42 at
+    // γ̇m t ≈ 0.35 and leaves the wall, r/R = 0.43 at γ̇m t = 1.5 (docs/coupling.md).
+    let mut sim = CapsuleInTube::<f32>::new(CapsuleParams {
+        r0_over_r: 0.55,
+        wall: capsim_capsule::WallRule::Halfway,
+        lattice_velocity: 0.01,
+        ..coarse()
+    })
+    .unwrap();
+    let mut d12_max = 0.0f64;
+    let mut dv_max = 0.0f64;
+    while sim.gamma_t() < 1.0 {
+        for _ in 0..50 {
+            sim.step().unwrap();
+        }
+        let o = sim.observe().unwrap();
+        d12_max = d12_max.max(o.d12);
+        dv_max = dv_max.max(o.volume_error.abs());
+    }
+    let o = sim.observe().unwrap();
+    // Migration away from the wall: 0.05 R at γ̇m t = 1 is 5× the step-to-step wobble.
+    assert!(o.r_over_r < 0.50, "r/R = {} at γ̇m t = 1", o.r_over_r);
+    // The early deformation peak of the paper's Fig. 2(b), then relaxation below it.
+    assert!(d12_max > 0.3, "peak D12 {d12_max}");
+    assert!(o.d12 < d12_max, "D12 {} still at its peak {d12_max}", o.d12);
+    assert!(dv_max < 1e-5, "volume error {dv_max}");
 }
 
 #[test]
