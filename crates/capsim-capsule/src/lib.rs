@@ -957,9 +957,16 @@ impl<T: Real> CapsuleInTube<T> {
                 "a membrane node moved {worst:.3} Δx in one step (limit {limit}): the explicit \
                  membrane–fluid coupling blew up"
             ),
-            advice: "lower the lattice velocity u (smaller steps), raise the resolution, or \
-                     lower the forcing (amplitude); strong pulsation (A ≳ 4) at Ca ≈ 1 deforms \
-                     the capsule beyond what the coarse explicit scheme resolves",
+            advice: if self.params.wall == WallRule::Halfway {
+                "lower the lattice velocity u (smaller steps), raise the resolution, or lower \
+                 the forcing (amplitude); strong pulsation (A ≳ 4) at Ca ≈ 1 deforms the \
+                 capsule beyond what the coarse explicit scheme resolves"
+            } else {
+                "lower the lattice velocity u (smaller steps) and use the halfway wall (scene \
+                 numerics.wall = \"halfway\", FMU wall_rule = 2): together they run A = 4 and \
+                 the paper's near-wall start at resolution 12 (docs/hard-cases.md); or raise \
+                 the resolution, or lower the forcing (amplitude)"
+            },
         })
     }
 

@@ -255,3 +255,30 @@ fn reversing_flow_runs_or_stops_with_advice() {
     let r = run(0.01, 0.5).expect("A = 4 runs at u = 0.01");
     assert!(r < 0.45, "the capsule still migrates inward: r/R = {r}");
 }
+
+#[test]
+fn strong_pulsation_passes_its_peak_at_resolution_12_with_the_halfway_wall() {
+    // A = 4, f* = 0.5 at resolution 12, u = 0.01: the Bouzidi wall stops at γ̇m t = 0.42,
+    // before the forcing peak (5 G0 at γ̇m t = 0.5); the halfway wall runs through it and on
+    // to γ̇m t = 2 (r/R = 0.158; session 4, docs/hard-cases.md).
+    let mut sim = CapsuleInTube::<f32>::new(CapsuleParams {
+        resolution: 12.0,
+        amplitude: 4.0,
+        frequency: 0.5,
+        lattice_velocity: 0.01,
+        wall: capsim_capsule::WallRule::Halfway,
+        ..coarse()
+    })
+    .unwrap();
+    let mut d12_max = 0.0f64;
+    while sim.gamma_t() < 0.7 {
+        for _ in 0..100 {
+            sim.step().unwrap();
+        }
+        let o = sim.observe().unwrap();
+        assert!(o.volume_error.abs() < 1e-5, "{o:?}");
+        d12_max = d12_max.max(o.d12);
+    }
+    // The peak forcing stretches the capsule hard (0.527 measured at γ̇m t = 0.5).
+    assert!(d12_max > 0.4, "peak D12 {d12_max}");
+}
