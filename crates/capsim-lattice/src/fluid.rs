@@ -237,10 +237,12 @@ impl<T: Real> Fluid<T> {
             &order,
         );
         let link_lag = geom.nx * geom.ny + geom.nx + 1;
+        // Padded by one chunk: the sweep's tail loads may read past the last row.
+        let f = vec![T::ZERO; slot * Q + crate::kernel::LANES];
+        advise_huge_pages(&f);
         Ok(Self {
             dims,
-            // Padded by one chunk: the sweep's tail loads may read past the last row.
-            f: vec![T::ZERO; slot * Q + crate::kernel::LANES],
+            f,
             odd: false,
             wall_tables,
             omega_plus: T::from_f64(wp),
@@ -737,6 +739,32 @@ fn build_wall_tables<T: Real>(
         after_even.push(e(at(o, s), a_even, b_even, c_even));
     }
     [after_odd, after_even]
+}
+
+/// Ask for transparent huge pages on the population array (`madvise`, Linux; this VM
+/// grants them only on request, `enabled = madvise`). The sweep streams 38 locations
+/// 4.5 MB apart at paper size and the wall pass reads and writes scattered ones: with
+/// 4 KiB pages every stream crosses a page each 1024 values and the wall links touch
+/// hundreds of pages per plane. Measured at paper size, f32, A/B alternated on the shared
+/// VM: +9 to +23 % (one thread), +6 to +34 % (two threads); docs/performance.md,
+/// session 4. It never changes results; where the system does not grant huge pages it
+/// does nothing. `CAPSIM_HUGE_PAGES=0` switches it off (for such comparisons).
+fn advise_huge_pages<T>(f: &[T]) {
+    #[cfg(target_os = "linux")]
+    {
+        const PAGE: usize = 4096;
+        let p = f.as_ptr() as usize;
+        let start = p.next_multiple_of(PAGE);
+        let end = (p + std::mem::size_of_val(f)) / PAGE * PAGE;
+        if end > start && std::env::var("CAPSIM_HUGE_PAGES").as_deref() != Ok("0") {
+            // SAFETY: the range lies inside the allocation of `f` and is page-aligned;
+            // MADV_HUGEPAGE only changes how the kernel backs these pages, never their
+            // contents, so no Rust reference is affected. A failure is ignored (a hint).
+            unsafe {
+                libc::madvise(start as *mut libc::c_void, end - start, libc::MADV_HUGEPAGE);
+            }
+        }
+    }
 }
 
 /// Share of ∇²u = −F/ν carried by the curvature along one cut link in the undisturbed
