@@ -327,6 +327,22 @@ impl<T: Real> Fluid<T> {
         self.force_field.as_mut()
     }
 
+    /// The per-node force field, if enabled (read-only).
+    pub fn force_field(&self) -> Option<&[Vec<T>; 3]> {
+        self.force_field.as_ref()
+    }
+
+    /// The raw population storage and its layout, for readers that evaluate moments over
+    /// contiguous runs of nodes (the immersed boundary's node velocities), which
+    /// [`Fluid::populations`] would do one node at a time. With `odd == false` the
+    /// deviation g_i of node n at the current time is `f[i · slot + n]`; with `odd == true`
+    /// (after an odd step of the AA pattern) it is `f[opposite(i) · slot + m]`, m the
+    /// neighbour of n along −c_i (periodic wrap in y and z). `slot` is
+    /// [`Geometry::box_nodes`]; the slice may be longer than `Q · slot` (padding).
+    pub fn population_storage(&self) -> (&[T], bool) {
+        (&self.f, self.odd)
+    }
+
     /// Advance one time step with the uniform body-force density `body_force`
     /// (lattice units) plus the per-node field if enabled.
     ///
