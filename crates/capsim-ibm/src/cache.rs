@@ -1,314 +1,262 @@
-//! Node-velocity cache over the markers' bounding box (plus kernel support and a margin),
+//! Node-velocity cache over the markers' bounding box (a [`Frame`]: support plus margin),
 //! and the three passes of one interpolation: mark the support nodes, evaluate the distinct
 //! ones in memory order, interpolate every marker from the cache.
 //!
-//! # Why a box and not the whole lattice
-//! The previous cache held 32 bytes per *box* node (35 MB at d0 = 32 for ~20 000 useful
-//! nodes): every stamp test and cache read was a cache miss. The capsule's support fits in a
-//! box of (d0 + 4 + 2·[`MARGIN`])³ nodes (64 000 at d0 = 32, 2 MB), so the entries the markers
-//! share stay in L2. The box is kept across steps while the markers' support stays inside
-//! it (a capsule moves ≪ 1 Δx per step), and rebuilt around the current markers otherwise.
+//! # Layout
+//! * `entries`: one `[ux, uy, uz, χ]` per box node (32 bytes; 2 MB at d0 = 32, in L2). χ is 1
+//!   at a fluid node and 0 at a solid one; a solid entry stays `[0; 4]` for the life of the
+//!   box, a fluid entry's velocity is valid where its `have` bit is set in this generation.
+//!   With the χ lane, one 4-lane multiply–add per support node gives Σ w u and Σ_fluid w
+//!   without a branch on the node type; adding the exact zeros of a solid node to a sum
+//!   leaves it unchanged, so the result is bit-identical to the sum over fluid nodes alone
+//!   (the original algorithm, test `bit_identical_across_threads_and_to_the_plain_sum`).
+//! * Per box row (fixed y, z; x contiguous in the lattice), three bit masks of
+//!   ⌈extent_x/64⌉ words: `fluid` (built with the box), `need` (support of the current stage,
+//!   rebuilt per stage) and `have` (velocity cached in the row's generation `have_gen`).
 //!
 //! # Why three passes
-//! Marking first (idempotent atomic stores of the stage number, race-free) and evaluating the
-//! marked nodes in a sweep of the box in natural order (x fastest) turns the 19 population
-//! loads per node from random accesses into nearly sequential ones, and makes the evaluation
-//! parallel over z-planes of the box without locks. The interpolation itself then only reads
-//! the cache, so markers are independent and run in parallel. Each marker's sum is computed by
-//! one thread in the same order as before and each node velocity by exactly one call of the
-//! source, so the result is bit-identical for any number of threads.
-//!
-//! # Periodic axes
-//! Box coordinates are offsets from a wrapped origin, `l = (c − o) mod n`; on a periodic axis
-//! the box covers at most the whole period (so two unwrapped coordinates never occupy two
-//! entries for one node), on a bounded axis it is clamped to `0..n`.
-
-use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
+//! Marking sets 4 bits in each of the 16 rows of a marker's support (instead of 64 stores of
+//! a per-node stamp). Evaluating then walks each row's `need & !have & fluid` bits as
+//! contiguous runs of x, and the run is handed to [`VelocitySource::velocity_run`]: the fluid
+//! computes the 19-population moments of 8 nodes at once from contiguous loads
+//! (`FluidVelocity`), one z-plane of the box per parallel task, and a plain source is called
+//! exactly once per needed node. The interpolation itself then only reads the cache, so
+//! markers are independent and run in parallel. Each marker's sum is computed by one thread
+//! in the same order as before and each node velocity by the same operations as
+//! `Fluid::density_velocity`, so the result is bit-identical for any number of threads.
 
 use capsim_lattice::{Geometry, Shape};
 use capsim_membrane::Vec3;
 use rayon::prelude::*;
 
-use crate::interpolate::{IbmParams, InterpolationReport, VelocitySource, WallTreatment};
-use crate::kernel::{Kernel, MAX_SUPPORT};
+use crate::frame::{axes, first, Frame};
+use crate::interpolate::{IbmParams, InterpolationReport, NodeRun, VelocitySource, WallTreatment};
+use crate::kernel::Kernel;
 use crate::stencil::{wall_velocity, Stencil, OUTSIDE};
-
-/// Extra nodes on each side of the support box, so that the box survives a few steps of
-/// capsule motion and the sub-Δx moves of the Runge–Kutta stages.
-pub(crate) const MARGIN: i64 = 2;
 
 /// Markers per parallel task (a marker costs ~0.2-1 µs; below this rayon's overhead shows).
 const MARKER_CHUNK: usize = 64;
 
-/// One cached node.
-#[derive(Debug, Clone, Copy, Default)]
-struct Entry {
-    /// Velocity of the node (valid for a fluid node whose `have` is the generation).
-    v: [f64; 3],
-    /// Generation in which `v` and `fluid` were set.
-    have: u32,
-    /// The node is a fluid node.
-    fluid: bool,
-}
+/// Runs per call of [`VelocitySource::velocity_runs`] (a box plane at d0 = 32 has ~100; the
+/// batch lives on the stack, 48 bytes a run).
+use crate::moments::RUN_BATCH;
+
+/// A source's [`VelocitySource::velocity_runs`] as the evaluation calls it.
+type RunEval<'a> = &'a dyn Fn(&[NodeRun], &mut [[f64; 4]]);
 
 /// The velocity cache of a [`crate::Scratch`].
-#[derive(Debug, Default)]
+#[derive(Debug, Default, Clone)]
 pub(crate) struct NodeCache {
-    /// Wrapped origin of the box per axis.
-    origin: [usize; 3],
-    /// Nodes per axis (0 before the first build).
-    extent: [usize; 3],
-    entries: Vec<Entry>,
-    /// `need[l] == stage`: node l is in the support of a marker of the current stage.
-    need: Vec<AtomicU32>,
+    frame: Frame,
+    /// Mask words per box row.
+    words: usize,
+    /// `[ux, uy, uz, χ]` per box node (x fastest).
+    entries: Vec<[f64; 4]>,
+    /// Fluid nodes, per row.
+    fluid: Vec<u64>,
+    /// Support nodes of the markers of the current stage, per row.
+    need: Vec<u64>,
+    /// Nodes whose velocity is cached, per row, valid if `have_gen[row] == generation`.
+    have: Vec<u64>,
+    have_gen: Vec<u32>,
     /// Fluid generation (bumped whenever the field may have changed).
     pub(crate) generation: u32,
-    stage: u32,
 }
 
-impl Clone for NodeCache {
-    fn clone(&self) -> Self {
-        NodeCache {
-            origin: self.origin,
-            extent: self.extent,
-            entries: self.entries.clone(),
-            need: self
-                .need
-                .iter()
-                .map(|a| AtomicU32::new(a.load(Ordering::Relaxed)))
-                .collect(),
-            generation: self.generation,
-            stage: self.stage,
-        }
+/// True when every solid node carries zero velocity (a tube, or a channel with walls at
+/// rest): the solid entries of the cache are then the nodes' wall velocities.
+fn walls_at_rest(geom: &Geometry) -> bool {
+    match geom.shape {
+        Shape::Tube { .. } => true,
+        Shape::Channel {
+            velocity_lo,
+            velocity_hi,
+            ..
+        } => velocity_lo == [0.0; 3] && velocity_hi == [0.0; 3],
     }
-}
-
-/// Lattice size and periodicity per axis.
-fn axes(geom: &Geometry) -> ([usize; 3], [bool; 3]) {
-    let y_periodic = matches!(geom.shape, Shape::Channel { .. });
-    ([geom.nx, geom.ny, geom.nz], [false, y_periodic, true])
-}
-
-/// First support index per axis of a marker at `p` (as [`Kernel::weights`]).
-#[inline]
-fn first(kernel: Kernel, p: Vec3) -> [i64; 3] {
-    let h = kernel.half_width();
-    [p.x, p.y, p.z].map(|c| (c - h).floor() as i64 + 1)
 }
 
 impl NodeCache {
     /// Invalidates every cached velocity (the fluid may have changed).
     pub(crate) fn new_generation(&mut self) {
         if self.generation == u32::MAX {
-            self.entries.iter_mut().for_each(|e| e.have = 0);
+            self.have_gen.iter_mut().for_each(|g| *g = 0);
             self.generation = 0;
         }
         self.generation += 1;
     }
 
-    fn next_stage(&mut self) {
-        if self.stage == u32::MAX {
-            self.need.iter_mut().for_each(|a| *a.get_mut() = 0);
-            self.stage = 0;
-        }
-        self.stage += 1;
-    }
-
-    /// Box coordinate of lattice coordinate `c` on `axis`, or `None` outside the box.
+    /// Whether the velocity of box node `lx` of box row `row` is cached in this generation.
     #[inline]
-    fn local(&self, axis: usize, c: usize, n: usize) -> Option<usize> {
-        let o = self.origin[axis];
-        let l = if c >= o { c - o } else { c + n - o };
-        (l < self.extent[axis]).then_some(l)
+    fn has(&self, row: usize, lx: usize) -> bool {
+        self.have_gen[row] == self.generation
+            && self.have[row * self.words + lx / 64] >> (lx % 64) & 1 == 1
     }
 
-    /// Rebuilds the box around the support of `positions` (+ [`MARGIN`]). Allocates only when
+    /// Rebuilds the box around the support of `positions` (+ margin). Allocates only when
     /// the box grows beyond every earlier one.
     fn rebuild(&mut self, kernel: Kernel, geom: &Geometry, positions: &[Vec3]) {
-        if positions.is_empty() {
-            self.extent = [0; 3];
-            self.entries.clear();
-            return;
-        }
-        let (size, periodic) = axes(geom);
-        let w = kernel.support() as i64;
-        let mut lo = [i64::MAX; 3];
-        let mut hi = [i64::MIN; 3];
-        for &p in positions {
-            let f = first(kernel, p);
-            for a in 0..3 {
-                lo[a] = lo[a].min(f[a]);
-                hi[a] = hi[a].max(f[a] + w - 1);
-            }
-        }
-        for a in 0..3 {
-            let n = size[a] as i64;
-            let (l, h) = (lo[a] - MARGIN, hi[a] + MARGIN);
-            if periodic[a] {
-                if h - l + 1 >= n {
-                    self.origin[a] = 0;
-                    self.extent[a] = size[a];
-                } else {
-                    self.origin[a] = l.rem_euclid(n) as usize;
-                    self.extent[a] = (h - l + 1) as usize;
-                }
-            } else {
-                let (l, h) = (l.max(0), h.min(n - 1));
-                self.origin[a] = l.max(0) as usize;
-                self.extent[a] = if h >= l { (h - l + 1) as usize } else { 0 };
-            }
-        }
-        let len = self.extent.iter().product::<usize>();
+        self.frame = Frame::fit(kernel, geom, positions);
+        let [ex, ey, ez] = self.frame.extent;
+        let (size, _) = axes(geom);
+        self.words = ex.div_ceil(64);
+        let rows = ey * ez;
         self.entries.clear();
-        self.entries.resize(len, Entry::default());
-        self.need.truncate(len);
-        self.need.iter_mut().for_each(|a| *a.get_mut() = 0);
-        let missing = len - self.need.len();
-        self.need.extend((0..missing).map(|_| AtomicU32::new(0)));
-        self.stage = 0;
-        // `have` was reset to 0 by the resize; generations start at 1.
+        self.entries.resize(self.frame.len(), [0.0; 4]);
+        self.fluid.clear();
+        self.fluid.resize(rows * self.words, 0);
+        for lz in 0..ez {
+            let z = self.frame.lattice(2, lz, size[2]);
+            for ly in 0..ey {
+                let y = self.frame.lattice(1, ly, size[1]);
+                let row = ly + ey * lz;
+                let n0 = geom.index(self.frame.origin[0], y, z);
+                for lx in 0..ex {
+                    if geom.fluid[n0 + lx] {
+                        self.entries[lx + ex * row][3] = 1.0;
+                        self.fluid[row * self.words + lx / 64] |= 1 << (lx % 64);
+                    }
+                }
+            }
+        }
+        self.need.clear();
+        self.need.resize(rows * self.words, 0);
+        self.have.clear();
+        self.have.resize(rows * self.words, 0);
+        self.have_gen.clear();
+        self.have_gen.resize(rows, 0);
+        // Row generations restart at 0; generations start at 1.
         if self.generation == 0 {
             self.generation = 1;
         }
     }
 
-    /// Box coordinates of a marker's support per axis ([`OUTSIDE`] for a bounded coordinate
-    /// outside the lattice); `Err(())` when a lattice node of the support is not in the box.
-    #[inline]
-    fn support(&self, st: &Stencil, geom: &Geometry) -> Result<[[usize; MAX_SUPPORT]; 3], ()> {
-        let (size, _) = axes(geom);
-        let mut l = [[OUTSIDE; MAX_SUPPORT]; 3];
-        let cs = [&st.xs, &st.ys, &st.zs];
-        for a in 0..3 {
-            for i in 0..st.width {
-                let c = cs[a][i];
-                if c != OUTSIDE {
-                    l[a][i] = self.local(a, c, size[a]).ok_or(())?;
-                }
-            }
-        }
-        Ok(l)
-    }
-
-    /// [`NodeCache::support`] from the position alone (no kernel weights: the marking pass
-    /// needs only the indices, and the 12 square roots of the weights are half its cost).
-    #[inline]
-    fn support_indices(
-        &self,
-        kernel: Kernel,
-        geom: &Geometry,
-        p: Vec3,
-    ) -> Result<[[usize; MAX_SUPPORT]; 3], ()> {
-        let (size, periodic) = axes(geom);
-        let f = first(kernel, p);
-        let mut l = [[OUTSIDE; MAX_SUPPORT]; 3];
-        for a in 0..3 {
-            let n = size[a] as i64;
-            for i in 0..kernel.support() {
-                let c = f[a] + i as i64;
-                let c = if periodic[a] {
-                    c.rem_euclid(n)
-                } else if (0..n).contains(&c) {
-                    c
-                } else {
-                    continue;
-                };
-                l[a][i] = self.local(a, c as usize, size[a]).ok_or(())?;
-            }
-        }
-        Ok(l)
-    }
-
-    /// Marks the support nodes of every marker for the current stage; false if one is not
-    /// in the box.
-    fn mark(&self, kernel: Kernel, geom: &Geometry, positions: &[Vec3]) -> bool {
-        let (ex, ey) = (self.extent[0], self.extent[1]);
-        let stage = self.stage;
+    /// Sets the `need` bits of the support of every marker (serial: 16 rows of a few bits
+    /// per marker, cheaper than any hand-off); false if a support node is not in the box.
+    fn mark(&mut self, kernel: Kernel, geom: &Geometry, positions: &[Vec3]) -> bool {
+        let (ey, words) = (self.frame.extent[1], self.words);
         let width = kernel.support();
-        let missed = AtomicBool::new(false);
-        let mark_chunk = |chunk: &[Vec3]| {
-            for &p in chunk {
-                let Ok(l) = self.support_indices(kernel, geom, p) else {
-                    missed.store(true, Ordering::Relaxed);
-                    return;
-                };
-                for k in 0..width {
-                    for j in 0..width {
-                        if l[1][j] == OUTSIDE {
-                            continue;
-                        }
-                        let row = ex * (l[1][j] + ey * l[2][k]);
-                        for i in 0..width {
-                            if l[0][i] != OUTSIDE {
-                                self.need[row + l[0][i]].store(stage, Ordering::Relaxed);
-                            }
-                        }
+        self.need.iter_mut().for_each(|w| *w = 0);
+        for &p in positions {
+            let Some(l) = self.frame.support(geom, first(kernel, p), width) else {
+                return false;
+            };
+            // The valid x of a support are consecutive (x is bounded, never periodic).
+            let Some(i0) = (0..width).find(|&i| l[0][i] != OUTSIDE) else {
+                continue;
+            };
+            let count = (i0..width).take_while(|&i| l[0][i] != OUTSIDE).count();
+            let (lx, bits) = (l[0][i0], (1u64 << count) - 1);
+            let (word, shift) = (lx / 64, lx % 64);
+            for k in 0..width {
+                for j in 0..width {
+                    if l[1][j] == OUTSIDE {
+                        continue;
+                    }
+                    let w = (l[1][j] + ey * l[2][k]) * words + word;
+                    self.need[w] |= bits << shift;
+                    if shift + count > 64 {
+                        self.need[w + 1] |= bits >> (64 - shift);
                     }
                 }
             }
-        };
-        if in_rayon_pool() {
-            positions.par_chunks(MARKER_CHUNK).for_each(mark_chunk);
-        } else {
-            positions.chunks(MARKER_CHUNK).for_each(mark_chunk);
         }
-        !missed.into_inner()
+        true
     }
 
-    /// Evaluates the marked nodes not yet cached in this generation, in natural order,
-    /// one z-plane of the box per task. Returns the number of velocities evaluated.
+    /// Evaluates the needed fluid nodes not yet cached in this generation, one z-plane of
+    /// the box per task: the plane's runs of contiguous x go to
+    /// [`VelocitySource::velocity_runs`] in batches of [`RUN_BATCH`]. Returns the number of
+    /// velocities evaluated.
     fn evaluate<S: VelocitySource>(&mut self, geom: &Geometry, source: &S) -> usize {
-        let plane = self.extent[0] * self.extent[1];
+        let [ex, ey, _] = self.frame.extent;
+        let plane = ex * ey;
         if plane == 0 {
             return 0;
         }
-        let (origin, extent) = (self.origin, self.extent);
+        let (frame, words, generation) = (self.frame, self.words, self.generation);
         let (size, _) = axes(geom);
-        let (generation, stage) = (self.generation, self.stage);
-        let need = &self.need;
-        let wrap = move |a: usize, l: usize| {
-            let c = origin[a] + l;
-            if c >= size[a] {
-                c - size[a]
-            } else {
-                c
-            }
-        };
-        let sweep = move |lz: usize, entries: &mut [Entry], vel: &dyn Fn(usize) -> [f64; 3]| {
-            let z = wrap(2, lz);
+        let (need, fluid) = (&self.need, &self.fluid);
+        let sweep = move |lz: usize,
+                          entries: &mut [[f64; 4]],
+                          have: &mut [u64],
+                          have_gen: &mut [u32],
+                          eval: RunEval<'_>| {
+            let z = frame.lattice(2, lz, size[2]);
             let mut count = 0;
-            for ly in 0..extent[1] {
-                let y = wrap(1, ly);
-                for lx in 0..extent[0] {
-                    let l = lx + extent[0] * ly;
-                    let e = &mut entries[l];
-                    if e.have == generation || need[l + plane * lz].load(Ordering::Relaxed) != stage
-                    {
-                        continue;
-                    }
-                    let n = geom.index(wrap(0, lx), y, z);
-                    e.have = generation;
-                    e.fluid = geom.fluid[n];
-                    if e.fluid {
-                        e.v = vel(n);
-                        count += 1;
+            let mut runs = [NodeRun::default(); RUN_BATCH];
+            let mut queued = 0;
+            let flush = |runs: &[NodeRun], entries: &mut [[f64; 4]]| {
+                eval(runs, entries);
+                for r in runs {
+                    entries[r.at..r.at + r.len]
+                        .iter_mut()
+                        .for_each(|e| e[3] = 1.0);
+                }
+            };
+            for ly in 0..ey {
+                let row = ly + ey * lz;
+                let need = &need[row * words..(row + 1) * words];
+                if need.iter().all(|&w| w == 0) {
+                    continue;
+                }
+                let have = &mut have[ly * words..(ly + 1) * words];
+                if have_gen[ly] != generation {
+                    have_gen[ly] = generation;
+                    have.iter_mut().for_each(|w| *w = 0);
+                }
+                let y = frame.lattice(1, ly, size[1]);
+                for w in 0..words {
+                    let todo = need[w] & !have[w];
+                    have[w] |= todo;
+                    let mut bits = todo & fluid[row * words + w];
+                    count += bits.count_ones() as usize;
+                    while bits != 0 {
+                        let s = bits.trailing_zeros() as usize;
+                        let len = (bits >> s).trailing_ones() as usize;
+                        let lx = 64 * w + s;
+                        let x = frame.origin[0] + lx;
+                        runs[queued] = NodeRun {
+                            node: geom.index(x, y, z),
+                            coords: [x, y, z],
+                            len,
+                            at: ly * ex + lx,
+                        };
+                        queued += 1;
+                        if queued == RUN_BATCH {
+                            flush(&runs, entries);
+                            queued = 0;
+                        }
+                        bits &= if s + len == 64 { 0 } else { !0u64 << (s + len) };
                     }
                 }
             }
+            if queued > 0 {
+                flush(&runs[..queued], entries);
+            }
             count
         };
+        let rows_have = ey * words;
         match source.sync_source().filter(|_| in_rayon_pool()) {
             Some(sync) => self
                 .entries
                 .par_chunks_mut(plane)
+                .zip(self.have.par_chunks_mut(rows_have))
+                .zip(self.have_gen.par_chunks_mut(ey))
                 .enumerate()
-                .map(|(lz, chunk)| sweep(lz, chunk, &|n| sync.velocity(n)))
+                .map(|(lz, ((e, h), g))| {
+                    sweep(lz, e, h, g, &|runs, out| sync.velocity_runs(runs, out))
+                })
                 .sum(),
             None => self
                 .entries
                 .chunks_mut(plane)
+                .zip(self.have.chunks_mut(rows_have))
+                .zip(self.have_gen.chunks_mut(ey))
                 .enumerate()
-                .map(|(lz, chunk)| sweep(lz, chunk, &|n| source.velocity(n)))
+                .map(|(lz, ((e, h), g))| {
+                    sweep(lz, e, h, g, &|runs, out| source.velocity_runs(runs, out))
+                })
                 .sum(),
         }
     }
@@ -317,23 +265,148 @@ impl NodeCache {
     /// `GRAD` its gradient ∂U/∂X_a (a = x, y, z) from the kernel derivatives:
     /// ∂U/∂X_a = Σ u(x) φ′(X_a − x_a) Π_{b≠a} φ(X_b − x_b). The value takes the same
     /// operations in the same order as the uncached sum: bit-identical to it, with or
-    /// without `GRAD`.
-    #[inline]
+    /// without `GRAD`. A support inside the lattice takes the branch-free 4-lane sum of
+    /// [`NodeCache::sum_fast`] if it has no solid node, or if `fast` (the walls are at rest
+    /// and the rule is not [`WallTreatment::Image`]: a solid node's value is then 0).
+    #[inline(always)]
     fn interpolate_one<const GRAD: bool>(
         &self,
         geom: &Geometry,
         params: &IbmParams,
+        fast: bool,
         p: Vec3,
         report: &mut InterpolationReport,
     ) -> (Vec3, [Vec3; 3]) {
-        let s = Stencil::new(params.kernel, geom, p);
-        let l = self.support(&s, geom).expect("marked in this stage");
-        let (ex, ey) = (self.extent[0], self.extent[1]);
-        let dw = if GRAD {
-            [p.x, p.y, p.z].map(|c| params.kernel.weight_derivatives(c))
+        let (s, dw) = if GRAD {
+            Stencil::with_derivatives(params.kernel, geom, p)
         } else {
-            [[0.0; crate::kernel::MAX_SUPPORT]; 3]
+            (
+                Stencil::new(params.kernel, geom, p),
+                [[0.0; crate::kernel::MAX_SUPPORT]; 3],
+            )
         };
+        let l = self
+            .frame
+            .support(geom, s.first, s.width)
+            .expect("marked in this stage");
+        let inside = (0..s.width).all(|i| l[0][i] != OUTSIDE && l[1][i] != OUTSIDE);
+        let sum = match s.width {
+            4 if inside => self.sum_fast::<GRAD, 4>(params, fast, &s, &l, &dw, report),
+            3 if inside => self.sum_fast::<GRAD, 3>(params, fast, &s, &l, &dw, report),
+            2 if inside => self.sum_fast::<GRAD, 2>(params, fast, &s, &l, &dw, report),
+            _ => None,
+        };
+        sum.unwrap_or_else(|| self.sum_general::<GRAD>(geom, params, &s, &l, &dw, report))
+    }
+
+    /// The sum of [`NodeCache::interpolate_one`] when every support node is in the box, for
+    /// a kernel of width `W`, with no branch on the node type. `None` if the support has a
+    /// solid node and not `solid_ok` (a solid node then needs its wall or image velocity:
+    /// [`NodeCache::sum_general`]). Every rule takes this sum away from walls, so they agree
+    /// there bit for bit.
+    ///
+    /// * The value: acc = Σ w [u, χ] node by node in the order of the plain sum. A solid
+    ///   node adds exact zeros (+0 to a sum that started at +0), so U and Σ_fluid w are
+    ///   bit-identical to the sums over fluid nodes of [`NodeCache::sum_general`], whose
+    ///   wall part is +0.
+    /// * The gradient, separably: per support row (j, k) the row sums R = Σ_i φ_i [u, χ]_i
+    ///   and R′ = Σ_i φ′_i [u, χ]_i, then ∂x = Σ φ_j φ_k R′, ∂y = Σ φ′_j φ_k R,
+    ///   ∂z = Σ φ_j φ′_k R: 3 instead of 12 multiply–adds per node. The same sum in
+    ///   another order, so it differs from the node-by-node one by round-off only (≈1e-16
+    ///   relative; the tests for linear fields hold to 1e-13).
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn sum_fast<const GRAD: bool, const W: usize>(
+        &self,
+        params: &IbmParams,
+        solid_ok: bool,
+        s: &Stencil,
+        l: &[[usize; crate::kernel::MAX_SUPPORT]; 3],
+        dw: &[[f64; crate::kernel::MAX_SUPPORT]; 3],
+        report: &mut InterpolationReport,
+    ) -> Option<(Vec3, [Vec3; 3])> {
+        let [ex, ey, _] = self.frame.extent;
+        let mut acc = [0.0; 4];
+        let mut dacc = [[0.0; 4]; 3];
+        let mut near_wall = false;
+        let mut solid = false;
+        for k in 0..W {
+            for j in 0..W {
+                let wjk = s.w[1][j] * s.w[2][k];
+                // The x of a support are consecutive: one slice per row.
+                let at = ex * (l[1][j] + ey * l[2][k]) + l[0][0];
+                let e: &[[f64; 4]; W] = self.entries[at..at + W].try_into().expect("W entries");
+                let mut r = [0.0; 4];
+                let mut rd = [0.0; 4];
+                for i in 0..W {
+                    let w = s.w[0][i] * wjk;
+                    for c in 0..4 {
+                        acc[c] += w * e[i][c];
+                    }
+                    if GRAD {
+                        for c in 0..4 {
+                            r[c] += s.w[0][i] * e[i][c];
+                            rd[c] += dw[0][i] * e[i][c];
+                        }
+                    }
+                    if e[i][3] == 0.0 {
+                        solid = true;
+                        near_wall |= w > 0.0;
+                    }
+                }
+                if GRAD {
+                    let (gy, gz) = (dw[1][j] * s.w[2][k], s.w[1][j] * dw[2][k]);
+                    for c in 0..4 {
+                        dacc[0][c] += wjk * rd[c];
+                        dacc[1][c] += gy * r[c];
+                        dacc[2][c] += gz * r[c];
+                    }
+                }
+            }
+        }
+        if solid && !solid_ok {
+            return None;
+        }
+        if near_wall {
+            report.markers_near_wall += 1;
+        }
+        let fluid_w = acc[3];
+        if fluid_w == 0.0 {
+            report.markers_without_fluid += 1;
+            return Some((Vec3::ZERO, [Vec3::ZERO; 3]));
+        }
+        let vec = |v: &[f64; 4]| Vec3::new(v[0], v[1], v[2]);
+        Some(match params.wall {
+            WallTreatment::WallVelocity | WallTreatment::Image => {
+                (vec(&acc), dacc.each_ref().map(vec))
+            }
+            WallTreatment::Renormalize => {
+                let v = [acc[0] / fluid_w, acc[1] / fluid_w, acc[2] / fluid_w];
+                // Quotient rule: ∂(Σ u w / Σ w) = (Σ u ∂w − U Σ ∂w)/Σ w.
+                let grad = std::array::from_fn(|a| {
+                    Vec3::new(
+                        (dacc[a][0] - v[0] * dacc[a][3]) / fluid_w,
+                        (dacc[a][1] - v[1] * dacc[a][3]) / fluid_w,
+                        (dacc[a][2] - v[2] * dacc[a][3]) / fluid_w,
+                    )
+                });
+                (Vec3::new(v[0], v[1], v[2]), grad)
+            }
+        })
+    }
+
+    /// The sum of [`NodeCache::interpolate_one`] for any wall rule and support: fluid and
+    /// wall parts apart, solid and out-of-lattice nodes with the wall (or image) velocity.
+    fn sum_general<const GRAD: bool>(
+        &self,
+        geom: &Geometry,
+        params: &IbmParams,
+        s: &Stencil,
+        l: &[[usize; crate::kernel::MAX_SUPPORT]; 3],
+        dw: &[[f64; crate::kernel::MAX_SUPPORT]; 3],
+        report: &mut InterpolationReport,
+    ) -> (Vec3, [Vec3; 3]) {
+        let [ex, ey, _] = self.frame.extent;
         let mut u = [0.0; 3];
         let mut wall = [0.0; 3];
         let mut fluid_w = 0.0;
@@ -368,8 +441,8 @@ impl NodeCache {
                         Some(&self.entries[row + l[0][i]])
                     };
                     match e {
-                        Some(e) if e.fluid => {
-                            let v = e.v;
+                        Some(e) if e[3] != 0.0 => {
+                            let v = [e[0], e[1], e[2]];
                             u[0] += w * v[0];
                             u[1] += w * v[1];
                             u[2] += w * v[2];
@@ -456,10 +529,11 @@ impl NodeCache {
                 } else {
                     return None;
                 };
-                l[a] = self.local(a, w as usize, size[a])?;
+                l[a] = self.frame.local(a, w as usize, size[a])?;
             }
-            let e = &self.entries[l[0] + self.extent[0] * (l[1] + self.extent[1] * l[2])];
-            (e.have == self.generation && e.fluid).then_some(e.v)
+            let row = l[1] + self.frame.extent[1] * l[2];
+            let e = &self.entries[l[0] + self.frame.extent[0] * row];
+            (self.has(row, l[0]) && e[3] != 0.0).then_some([e[0], e[1], e[2]])
         };
         let mirror: Option<[f64; 3]> = match geom.shape {
             Shape::Tube { radius, axis } => {
@@ -531,10 +605,8 @@ impl NodeCache {
         geom: &Geometry,
         params: &IbmParams,
     ) -> usize {
-        self.next_stage();
-        if self.extent == [0; 3] || !self.mark(params.kernel, geom, positions) {
+        if self.frame.is_empty() || !self.mark(params.kernel, geom, positions) {
             self.rebuild(params.kernel, geom, positions);
-            self.next_stage();
             let ok = self.mark(params.kernel, geom, positions);
             debug_assert!(ok, "the rebuilt box holds every support node");
         }
@@ -593,14 +665,17 @@ impl NodeCache {
         params: &IbmParams,
     ) -> InterpolationReport {
         let nodes_evaluated = self.prepare(source, positions, geom, params);
+        let fast = walls_at_rest(geom) && params.wall != WallTreatment::Image;
         let this = &*self;
+        let avx2 = has_avx2();
         let chunk = |(out, pos): (&mut [O], &[Vec3])| {
-            let mut r = InterpolationReport::default();
-            for (o, &p) in out.iter_mut().zip(pos) {
-                let (v, g) = this.interpolate_one::<GRAD>(geom, params, p, &mut r);
-                put(o, v, g);
+            #[cfg(target_arch = "x86_64")]
+            if avx2 {
+                // SAFETY: the CPU has AVX2 (checked at run time).
+                return unsafe { this.chunk_avx2::<GRAD, O>(geom, params, fast, out, pos, &put) };
             }
-            r
+            let _ = avx2;
+            this.chunk::<GRAD, O>(geom, params, fast, out, pos, &put)
         };
         let mut report = if in_rayon_pool() {
             out.par_chunks_mut(MARKER_CHUNK)
@@ -615,6 +690,42 @@ impl NodeCache {
         };
         report.nodes_evaluated = nodes_evaluated;
         report
+    }
+
+    /// Interpolates the markers `pos` into `out` (one parallel task).
+    #[inline(always)]
+    fn chunk<const GRAD: bool, O>(
+        &self,
+        geom: &Geometry,
+        params: &IbmParams,
+        fast: bool,
+        out: &mut [O],
+        pos: &[Vec3],
+        put: &impl Fn(&mut O, Vec3, [Vec3; 3]),
+    ) -> InterpolationReport {
+        let mut r = InterpolationReport::default();
+        for (o, &p) in out.iter_mut().zip(pos) {
+            let (v, g) = self.interpolate_one::<GRAD>(geom, params, fast, p, &mut r);
+            put(o, v, g);
+        }
+        r
+    }
+
+    /// [`NodeCache::chunk`] compiled for AVX2: the 4-lane sums of [`NodeCache::sum_fast`]
+    /// become single instructions (the default x86-64 target has 2-lane SSE2). The values
+    /// are the same: IEEE operations, no contraction into FMA.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn chunk_avx2<const GRAD: bool, O>(
+        &self,
+        geom: &Geometry,
+        params: &IbmParams,
+        fast: bool,
+        out: &mut [O],
+        pos: &[Vec3],
+        put: &impl Fn(&mut O, Vec3, [Vec3; 3]),
+    ) -> InterpolationReport {
+        self.chunk::<GRAD, O>(geom, params, fast, out, pos, put)
     }
 
     /// Nodes of the current box (diagnostics).
@@ -632,9 +743,22 @@ fn add_reports(a: InterpolationReport, b: InterpolationReport) -> InterpolationR
     }
 }
 
+/// Whether the CPU has AVX2 (the detection is cached by the standard library).
+#[inline]
+pub(crate) fn has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
 /// True on a worker of a rayon pool (the caller's `pool.install`). Outside one, every loop
 /// here runs serially on the calling thread: rayon's global pool is never started, so a
 /// one-thread simulation (the FMU's default) spawns no thread at all.
-fn in_rayon_pool() -> bool {
+pub(crate) fn in_rayon_pool() -> bool {
     rayon::current_thread_index().is_some()
 }

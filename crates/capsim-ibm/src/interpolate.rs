@@ -25,6 +25,15 @@ pub trait VelocitySource {
     /// Velocity u at fluid node `n` (natural index) at the current time.
     fn velocity(&self, n: usize) -> [f64; 3];
 
+    /// Velocities of the fluid nodes of `runs` (each a run of consecutive x in one lattice
+    /// row) into the first three lanes of `out[run.at .. run.at + run.len]`; the fourth lane
+    /// may be used as scratch. The default calls [`VelocitySource::velocity`] once per node;
+    /// a source that can do better over many runs (the fluid: one streaming pass per
+    /// population) overrides it with the same values.
+    fn velocity_runs(&self, runs: &[NodeRun], out: &mut [[f64; 4]]) {
+        default_runs(|n| self.velocity(n), runs, out);
+    }
+
     /// The same source as a thread-safe one, if it is: the distinct node velocities are
     /// then evaluated in parallel (rayon, one z-plane of the cache box per task). The default
     /// `None` keeps sources that are not `Sync` (counting tests with a `Cell`) working, with
@@ -38,12 +47,44 @@ pub trait VelocitySource {
 pub trait SyncVelocity: Sync {
     /// Velocity u at fluid node `n` (natural index), as [`VelocitySource::velocity`].
     fn velocity(&self, n: usize) -> [f64; 3];
+
+    /// As [`VelocitySource::velocity_runs`].
+    fn velocity_runs(&self, runs: &[NodeRun], out: &mut [[f64; 4]]) {
+        default_runs(|n| self.velocity(n), runs, out);
+    }
+}
+
+/// A run of consecutive fluid nodes of one lattice row whose velocities a
+/// [`VelocitySource::velocity_runs`] call evaluates.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct NodeRun {
+    /// Natural index of the first node.
+    pub node: usize,
+    /// Its lattice coordinates (x, y, z).
+    pub coords: [usize; 3],
+    /// Number of nodes.
+    pub len: usize,
+    /// Index of the first node's slot in the output.
+    pub at: usize,
+}
+
+/// [`VelocitySource::velocity_runs`] one node at a time.
+fn default_runs(velocity: impl Fn(usize) -> [f64; 3], runs: &[NodeRun], out: &mut [[f64; 4]]) {
+    for r in runs {
+        for (k, o) in out[r.at..r.at + r.len].iter_mut().enumerate() {
+            o[..3].copy_from_slice(&velocity(r.node + k));
+        }
+    }
 }
 
 impl<T: Real> SyncVelocity for FluidVelocity<'_, T> {
     #[inline]
     fn velocity(&self, n: usize) -> [f64; 3] {
         VelocitySource::velocity(self, n)
+    }
+
+    fn velocity_runs(&self, runs: &[NodeRun], out: &mut [[f64; 4]]) {
+        VelocitySource::velocity_runs(self, runs, out)
     }
 }
 
@@ -61,6 +102,10 @@ impl<T: Real> VelocitySource for FluidVelocity<'_, T> {
     fn velocity(&self, n: usize) -> [f64; 3] {
         let f = self.fluid.total_force(n, self.uniform_force);
         self.fluid.density_velocity(n, f).1
+    }
+
+    fn velocity_runs(&self, runs: &[NodeRun], out: &mut [[f64; 4]]) {
+        crate::moments::velocity_runs(self, runs, out)
     }
 
     fn sync_source(&self) -> Option<&dyn SyncVelocity> {

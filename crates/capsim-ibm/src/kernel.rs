@@ -126,6 +126,23 @@ impl Kernel {
         w
     }
 
+    /// [`Kernel::weights`] and [`Kernel::weight_derivatives`] at once, bit for bit: the
+    /// Peskin kernel's φ and φ′ share their square root (half the cost of the pair).
+    #[inline]
+    pub fn weights_and_derivatives(self, x: f64) -> (i64, [f64; MAX_SUPPORT], [f64; MAX_SUPPORT]) {
+        let first = (x - self.half_width()).floor() as i64 + 1;
+        let mut w = [0.0; MAX_SUPPORT];
+        let mut dw = [0.0; MAX_SUPPORT];
+        for j in 0..self.support() {
+            let r = x - (first + j as i64) as f64;
+            (w[j], dw[j]) = match self {
+                Kernel::Peskin4 => peskin4_pair(r),
+                _ => (self.phi(r), self.dphi(r)),
+            };
+        }
+        (first, w, dw)
+    }
+
     /// First lattice index of the support of a marker at coordinate `x` and the weights
     /// φ(x − (first + j)) for j < [`Kernel::support`] (unused entries are 0).
     ///
@@ -139,6 +156,31 @@ impl Kernel {
             *wj = self.phi(x - (first + j as i64) as f64);
         }
         (first, w)
+    }
+}
+
+/// (φ4(r), φ4′(r)) with the operations of [`Kernel::phi`] and [`Kernel::dphi`], one square
+/// root: the clamps differ (φ takes √max(q, 0), φ′ √max(q, 1e-300)), so the shared root is
+/// replaced for φ′ only where q < 1e-300.
+#[inline]
+fn peskin4_pair(r: f64) -> (f64, f64) {
+    let (a, sign) = (r.abs(), if r < 0.0 { -1.0 } else { 1.0 });
+    if a < 1.0 {
+        let s = (1.0 + 4.0 * a - 4.0 * a * a).sqrt();
+        (
+            (3.0 - 2.0 * a + s) * 0.125,
+            sign * ((-2.0 + (2.0 - 4.0 * a) / s) * 0.125),
+        )
+    } else if a < 2.0 {
+        let q = -7.0 + 12.0 * a - 4.0 * a * a;
+        let s = q.max(0.0).sqrt();
+        let sd = if q >= 1e-300 { s } else { 1e-300f64.sqrt() };
+        (
+            (5.0 - 2.0 * a - s) * 0.125,
+            sign * ((-2.0 - (6.0 - 4.0 * a) / sd) * 0.125),
+        )
+    } else {
+        (0.0, sign * 0.0)
     }
 }
 
@@ -205,6 +247,32 @@ mod tests {
                     let fd = (k.phi(r + h) - k.phi(r - h)) / (2.0 * h);
                     assert!((fd - dw[j]).abs() < 1e-6, "{k:?} r={r}: {fd} vs {}", dw[j]);
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn weights_and_derivatives_are_the_separate_calls_bit_for_bit() {
+        let extra = [
+            0.0,
+            0.5,
+            1.0,
+            1.5,
+            2.0,
+            -0.5,
+            -1.0,
+            -2.0,
+            1e-17,
+            3.0 - 1e-16,
+        ];
+        for k in ALL {
+            for x in samples(5000).chain(extra) {
+                let (first, w) = k.weights(x);
+                let dw = k.weight_derivatives(x);
+                let (f2, w2, dw2) = k.weights_and_derivatives(x);
+                assert_eq!(first, f2);
+                assert_eq!(w.map(f64::to_bits), w2.map(f64::to_bits), "{k:?} x={x}");
+                assert_eq!(dw.map(f64::to_bits), dw2.map(f64::to_bits), "{k:?} x={x}");
             }
         }
     }

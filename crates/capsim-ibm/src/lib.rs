@@ -48,9 +48,11 @@
 pub mod advect;
 mod cache;
 pub mod error;
+mod frame;
 pub mod indicator;
 pub mod interpolate;
 pub mod kernel;
+mod moments;
 pub mod scratch;
 pub mod spread;
 pub mod stencil;
@@ -60,7 +62,7 @@ pub use advect::{advect_markers, Integrator};
 pub use error::IbmError;
 pub use interpolate::{
     interpolate, interpolate_with_gradient, FieldVelocity, FluidVelocity, IbmParams,
-    InterpolationReport, SyncVelocity, VelocitySource, WallTreatment,
+    InterpolationReport, NodeRun, SyncVelocity, VelocitySource, WallTreatment,
 };
 pub use kernel::Kernel;
 pub use scratch::Scratch;

@@ -9,57 +9,55 @@ use capsim_membrane::Vec3;
 use crate::cache::NodeCache;
 use crate::error::IbmError;
 use crate::kernel::Kernel;
-use crate::spread::SpreadPlan;
+use crate::spread::{SpreadBox, SpreadPlan};
 
 /// Scratch buffers for [`crate::interpolate`], [`crate::spread`] and
-/// [`crate::advect_markers`]. Memory: 4 bytes per box node (the spread's touched stamps),
-/// 36 bytes per node of the velocity cache's box, 11 vectors and one spreading plan
-/// (about 250 bytes) per marker.
+/// [`crate::advect_markers`]. Memory: about 33 bytes per node of the velocity cache's box
+/// (the markers' support plus a margin: 64 000 nodes at d0 = 32), 8 bytes per row of the
+/// spreading's box, 16 (f32) or 32 (f64) bytes per node of one box z-plane per thread,
+/// 11 vectors and one spreading plan (about 350 bytes) per marker; nothing per lattice node.
 #[derive(Debug, Clone)]
 pub struct Scratch {
     pub(crate) box_nodes: usize,
+    /// Lattice size (nx, ny, nz).
+    pub(crate) dims: [usize; 3],
     /// Node-velocity cache over the markers' bounding box (see [`crate::cache`]).
     pub(crate) cache: NodeCache,
-    /// Nodes that received force since the last [`crate::clear_spread`].
-    pub(crate) touched: Vec<usize>,
-    pub(crate) touched_stamp: Vec<u32>,
-    pub(crate) touched_generation: u32,
+    /// The spreading's box, buffer and written rows (see [`crate::spread`]).
+    pub(crate) spread: SpreadBox,
     /// RK4 stages and the probe positions X + c·dt·k.
     pub(crate) stages: [Vec<Vec3>; 4],
     pub(crate) probe: Vec<Vec3>,
     /// [U, ∂U/∂x, ∂U/∂y, ∂U/∂z] per marker (`Integrator::Rk4Linear`).
     pub(crate) gradients: Vec<[Vec3; 4]>,
-    /// Per-marker spreading plans (stencil, fluid weight, F/W).
+    /// Per-marker spreading plans (stencil, fluid weight, F/W, box coordinates).
     pub(crate) spread_plans: Vec<SpreadPlan>,
-    /// Nodes touched per z-plane by a spread (merged into `touched`).
-    pub(crate) touched_parts: Vec<Vec<usize>>,
-    /// Markers whose support reaches each z-plane, in marker order.
-    pub(crate) plane_markers: Vec<Vec<u32>>,
 }
 
 impl Scratch {
     /// Scratch for `n_markers` markers on `geom` with `kernel`.
     pub fn new(geom: &Geometry, n_markers: usize, kernel: Kernel) -> Scratch {
-        let n = geom.box_nodes();
-        let s = kernel.support();
+        // Every kernel has the same box margin: the kernel only sizes the boxes, which are
+        // built at the first call.
+        let _ = kernel;
         Scratch {
-            box_nodes: n,
+            box_nodes: geom.box_nodes(),
+            dims: [geom.nx, geom.ny, geom.nz],
             cache: NodeCache::default(),
-            touched: Vec::with_capacity((n_markers * s * s * s).min(n)),
-            touched_stamp: vec![0; n],
-            touched_generation: 1,
+            spread: SpreadBox::default(),
             stages: std::array::from_fn(|_| vec![Vec3::ZERO; n_markers]),
             probe: vec![Vec3::ZERO; n_markers],
             gradients: vec![[Vec3::ZERO; 4]; n_markers],
             spread_plans: vec![SpreadPlan::default(); n_markers],
-            touched_parts: Vec::new(),
-            plane_markers: Vec::new(),
         }
     }
 
-    /// Number of distinct nodes that received force since the last clear.
+    /// Number of fluid nodes in the rows written by [`crate::spread`] since the last
+    /// [`crate::clear_spread`] (each row's span from its first to its last node written, so
+    /// at least the nodes that received force; a node of a row left by a rebuilt box can
+    /// count twice).
     pub fn touched_nodes(&self) -> usize {
-        self.touched.len()
+        self.spread.touched
     }
 
     pub(crate) fn check(&self, geom: &Geometry) -> Result<(), IbmError> {
@@ -81,24 +79,6 @@ impl Scratch {
     /// interpolation). Memory: 36 bytes per node.
     pub fn cache_box_nodes(&self) -> usize {
         self.cache.box_nodes()
-    }
-
-    /// Records that node `n` received force.
-    #[inline]
-    pub(crate) fn touch(&mut self, n: usize) {
-        if self.touched_stamp[n] != self.touched_generation {
-            self.touched_stamp[n] = self.touched_generation;
-            self.touched.push(n);
-        }
-    }
-
-    pub(crate) fn clear_touched(&mut self) {
-        self.touched.clear();
-        if self.touched_generation == u32::MAX {
-            self.touched_stamp.iter_mut().for_each(|s| *s = 0);
-            self.touched_generation = 0;
-        }
-        self.touched_generation += 1;
     }
 
     pub(crate) fn ensure_markers(&mut self, n_markers: usize) {

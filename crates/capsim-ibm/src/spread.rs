@@ -9,14 +9,39 @@
 //! A marker whose support holds no fluid node cannot spread; its force is reported in
 //! [`SpreadReport::lost`] (a marker in that state has left the fluid, see
 //! [`crate::markers_outside`]).
+//!
+//! # Plane-local accumulation
+//! The spread works z-plane by z-plane of the box of the markers' support plus a margin
+//! (kept while the markers stay inside it). Each task owns a contiguous range of box planes
+//! and one dense plane buffer (`[fx, fy, fz, −]` per node of a box plane, in the field's
+//! precision, 25 kB at d0 = 32): it adds the contributions of the plane's markers into the
+//! buffer, adds the buffer's rows to the force field once (fluid nodes only) and zeroes
+//! them, then goes on to its next plane with the same buffer. The buffer therefore stays in
+//! L1/L2, whereas the scattered read–modify–writes on three lattice-sized arrays (and a
+//! touched-node stamp each) of the former spread, or a box-sized buffer, miss the cache at
+//! every step: the fluid sweep streams the whole lattice through it in between. The rows
+//! written are remembered as an x-span per box row, which is what [`clear_spread`] zeroes.
+//! The fluid weight W_k is summed over a bit mask of the box's fluid nodes (built with the
+//! box) rather than the lattice's mask, for the same reason.
+//!
+//! Every fluid node receives the contributions T(F_k/W_k · w) of its markers in marker order
+//! starting from +0, and the field (zero after [`clear_spread`]) receives the sum once:
+//! bit-identical to adding the contributions into the field one by one (test
+//! `spreading_is_bit_identical_across_threads_and_to_the_serial_sum`). Spreading twice without
+//! a clear adds the second sum to the first (the same up to round-off).
+
+use std::any::Any;
 
 use capsim_lattice::{Geometry, Real};
 use capsim_membrane::Vec3;
 use rayon::prelude::*;
 use serde::Serialize;
 
+use crate::cache::in_rayon_pool;
 use crate::error::IbmError;
+use crate::frame::{axes, Frame};
 use crate::interpolate::IbmParams;
+use crate::kernel::MAX_SUPPORT;
 use crate::scratch::{check_len, check_positions, Scratch};
 use crate::stencil::{Stencil, OUTSIDE};
 
@@ -33,10 +58,159 @@ pub struct SpreadReport {
     pub min_fluid_weight: f64,
 }
 
+/// One task of a spread: its index, its plane buffer and the row spans of its box planes.
+type TaskSlices<'a, T> = (usize, (&'a mut [[T; 4]], &'a mut [(u32, u32)]));
+
+/// Flag in a span's `lo`: the row is written by the spread in progress.
+const FRESH: u32 = 1 << 31;
+
+/// Empty x-span of a box row (lo > hi, without the [`FRESH`] bit).
+const NO_SPAN: (u32, u32) = (FRESH - 1, 0);
+
+/// The spreading's part of a [`Scratch`]: the box and its fluid mask, the plane buffers (one
+/// per task; one vector per field precision, only the one in use is ever sized), the written
+/// span of every box row, and runs of natural indices written outside the current box (a
+/// box rebuilt between a spread and its clear, or a force field adopted from a checkpoint).
+#[derive(Debug, Clone, Default)]
+pub(crate) struct SpreadBox {
+    frame: Frame,
+    /// Fluid nodes of each box row (y fastest, then z), one bit per x.
+    fluid: Vec<u64>,
+    words: usize,
+    buf_f32: Vec<[f32; 4]>,
+    buf_f64: Vec<[f64; 4]>,
+    /// Per box row: x-span [lo, hi) written since the last clear.
+    spans: Vec<(u32, u32)>,
+    /// (first node, length) written since the last clear outside the spans.
+    runs: Vec<(usize, usize)>,
+    /// Fluid nodes in the spans and runs.
+    pub(crate) touched: usize,
+    /// Markers whose support reaches each z-plane of the box, in marker order.
+    plane_markers: Vec<Vec<u32>>,
+}
+
+impl SpreadBox {
+    /// Moves the spans of the current box to `runs` (before the box changes).
+    fn spans_to_runs(&mut self, geom: &Geometry) {
+        let ey = self.frame.extent[1];
+        let (size, _) = axes(geom);
+        for (r, span) in self.spans.iter_mut().enumerate() {
+            if span.0 < span.1 {
+                let y = self.frame.lattice(1, r % ey, size[1]);
+                let z = self.frame.lattice(2, r / ey, size[2]);
+                let n = geom.index(self.frame.origin[0] + span.0 as usize, y, z);
+                self.runs.push((n, (span.1 - span.0) as usize));
+            }
+            *span = NO_SPAN;
+        }
+    }
+
+    /// A box around the support of `positions`, its fluid mask and `tasks` zeroed plane
+    /// buffers; what the old box wrote becomes runs.
+    fn rebuild<T: Real>(
+        &mut self,
+        geom: &Geometry,
+        params: &IbmParams,
+        positions: &[Vec3],
+        tasks: usize,
+    ) {
+        self.spans_to_runs(geom);
+        self.frame = Frame::fit(params.kernel, geom, positions);
+        let [ex, ey, ez] = self.frame.extent;
+        let (size, _) = axes(geom);
+        self.words = ex.div_ceil(64);
+        self.fluid.clear();
+        self.fluid.resize(ey * ez * self.words, 0);
+        for lz in 0..ez {
+            let z = self.frame.lattice(2, lz, size[2]);
+            for ly in 0..ey {
+                let y = self.frame.lattice(1, ly, size[1]);
+                let n0 = geom.index(self.frame.origin[0], y, z);
+                let row = (ly + ey * lz) * self.words;
+                for lx in 0..ex {
+                    if geom.fluid[n0 + lx] {
+                        self.fluid[row + lx / 64] |= 1 << (lx % 64);
+                    }
+                }
+            }
+        }
+        let buf = typed::<T>(&mut self.buf_f32, &mut self.buf_f64);
+        buf.clear();
+        buf.resize(tasks * ex * ey, [T::ZERO; 4]);
+        self.spans.clear();
+        self.spans.resize(ey * ez, NO_SPAN);
+    }
+
+    /// Forgets what was written (the caller adopts another field).
+    fn forget(&mut self) {
+        self.spans.iter_mut().for_each(|s| *s = NO_SPAN);
+        self.runs.clear();
+        self.touched = 0;
+    }
+
+    /// Σ_fluid δ_h over the support with box coordinates `l`, in the order of
+    /// [`Stencil::fluid_weight`] (bit for bit; a node outside the lattice is not fluid).
+    #[inline]
+    fn fluid_weight(&self, st: &Stencil, l: &[[usize; MAX_SUPPORT]; 3]) -> f64 {
+        let ey = self.frame.extent[1];
+        let mut s = 0.0;
+        for k in 0..st.width {
+            for j in 0..st.width {
+                if l[1][j] == OUTSIDE {
+                    continue;
+                }
+                let row = (l[1][j] + ey * l[2][k]) * self.words;
+                for i in 0..st.width {
+                    let lx = l[0][i];
+                    if lx != OUTSIDE && self.fluid[row + lx / 64] >> (lx % 64) & 1 == 1 {
+                        s += st.weight(i, j, k);
+                    }
+                }
+            }
+        }
+        s
+    }
+}
+
+/// The one of two buffers whose element type is `[T; 4]` (T is f32 or f64). The vectors
+/// themselves, not slices: the caller resizes them.
+#[allow(clippy::ptr_arg)]
+fn typed<'a, T: Real>(
+    b32: &'a mut Vec<[f32; 4]>,
+    b64: &'a mut Vec<[f64; 4]>,
+) -> &'a mut Vec<[T; 4]> {
+    let any: &mut dyn Any = if std::any::TypeId::of::<T>() == std::any::TypeId::of::<f32>() {
+        b32
+    } else {
+        b64
+    };
+    any.downcast_mut()
+        .expect("the lattice precision is f32 or f64")
+}
+
+/// A field component shared by the plane tasks, each of which writes only the lattice
+/// planes of its own box planes (distinct: a box covers at most the period along z).
+#[derive(Clone, Copy)]
+struct SharedField<T>(*mut T, usize);
+// SAFETY: the tasks write disjoint planes (see above); T is Send.
+unsafe impl<T: Send> Sync for SharedField<T> {}
+unsafe impl<T: Send> Send for SharedField<T> {}
+
+impl<T> SharedField<T> {
+    /// Lattice plane `z` (`plane` nodes).
+    ///
+    /// # Safety
+    /// No other live reference to this plane.
+    unsafe fn plane<'a>(self, z: usize, plane: usize) -> &'a mut [T] {
+        assert!((z + 1) * plane <= self.1, "plane inside the field");
+        std::slice::from_raw_parts_mut(self.0.add(z * plane), plane)
+    }
+}
+
 /// Adds the spread marker forces to `force_field` (the fluid's per-node force density
-/// arrays, natural index; see `Fluid::enable_force_field`). Nodes written are remembered in
-/// `scratch` so that [`clear_spread`] can zero them before the next step. Allocation-free
-/// unless more nodes are touched than the scratch was sized for.
+/// arrays, natural index; see `Fluid::enable_force_field`). The rows written are remembered
+/// in `scratch` so that [`clear_spread`] can zero them before the next step. Allocation-free
+/// unless the markers' box grows beyond every earlier one.
 pub fn spread<T: Real>(
     force_field: &mut [Vec<T>; 3],
     scratch: &mut Scratch,
@@ -53,28 +227,60 @@ pub fn spread<T: Real>(
     check_positions(positions)?;
     scratch.ensure_markers(positions.len());
     let mut plans = std::mem::take(&mut scratch.spread_plans);
-    // Pass 1 (parallel over markers): stencil, fluid weight W and F/W of every marker.
-    let plan = |(pl, (&force, &p)): (&mut SpreadPlan, (&Vec3, &Vec3))| {
-        let st = Stencil::new(params.kernel, geom, p);
-        let wsum = st.fluid_weight(geom);
-        let scale = if wsum > 0.0 { 1.0 / wsum } else { 0.0 };
-        *pl = SpreadPlan {
-            st,
-            wsum,
-            g: [force.x * scale, force.y * scale, force.z * scale],
-        };
-    };
-    let pool = rayon::current_thread_index().is_some();
-    if pool {
-        plans
-            .par_iter_mut()
-            .zip(forces.par_iter().zip(positions.par_iter()))
-            .for_each(plan);
+    let sb = &mut scratch.spread;
+    let pool = in_rayon_pool();
+    let tasks = if pool {
+        rayon::current_num_threads()
     } else {
-        plans
-            .iter_mut()
-            .zip(forces.iter().zip(positions.iter()))
-            .for_each(plan);
+        1
+    };
+    let [ex, ey, _] = sb.frame.extent;
+    let sized = typed::<T>(&mut sb.buf_f32, &mut sb.buf_f64).len() == tasks * ex * ey;
+    // Pass 1 (parallel over markers): stencil and box coordinates of the support, fluid
+    // weight W and F/W; `None` for W if the support is not in the box.
+    let plan = |sb: &SpreadBox, pl: &mut SpreadPlan, force: Vec3, p: Vec3| {
+        let st = Stencil::new(params.kernel, geom, p);
+        pl.st = st;
+        pl.g = [0.0; 3];
+        pl.wsum = 0.0;
+        pl.inside = false;
+        if let Some(l) = sb.frame.support(geom, st.first, st.width) {
+            let wsum = sb.fluid_weight(&st, &l);
+            let scale = if wsum > 0.0 { 1.0 / wsum } else { 0.0 };
+            *pl = SpreadPlan {
+                st,
+                wsum,
+                g: [force.x * scale, force.y * scale, force.z * scale],
+                l,
+                inside: true,
+                full: (0..st.width).all(|i| l[0][i] != OUTSIDE && l[1][i] != OUTSIDE),
+            };
+        }
+    };
+    let run_plans = |sb: &SpreadBox, plans: &mut [SpreadPlan]| {
+        if pool {
+            plans
+                .par_iter_mut()
+                .zip(forces.par_iter().zip(positions.par_iter()))
+                .for_each(|(pl, (&f, &p))| plan(sb, pl, f, p));
+        } else {
+            plans
+                .iter_mut()
+                .zip(forces.iter().zip(positions.iter()))
+                .for_each(|(pl, (&f, &p))| plan(sb, pl, f, p));
+        }
+    };
+    if sb.frame.is_empty() || !sized {
+        sb.rebuild::<T>(geom, params, positions, tasks);
+    }
+    run_plans(sb, &mut plans);
+    if plans.iter().any(|pl| !pl.inside) {
+        sb.rebuild::<T>(geom, params, positions, tasks);
+        run_plans(sb, &mut plans);
+        debug_assert!(
+            plans.iter().all(|pl| pl.inside),
+            "the rebuilt box holds them"
+        );
     }
     // The report, serially in marker order (the same sums as a serial spread).
     let mut report = SpreadReport {
@@ -100,127 +306,311 @@ pub fn spread<T: Real>(
     if report.min_fluid_weight == f64::INFINITY {
         report.min_fluid_weight = 0.0;
     }
-    // Pass 2 (parallel over z-planes of the lattice): every marker is listed, in marker
-    // order, under each plane its support reaches; a plane adds the contributions of its
-    // list. Every node therefore receives its additions in the same order as in a serial
-    // spread, whatever the scheduling: bit-identical for any thread count. Planes without
-    // markers cost nothing, so the work is spread over the capsule, not the tube.
-    let plane = geom.nx * geom.ny;
-    scratch.plane_markers.resize_with(geom.nz, Vec::new);
-    scratch.touched_parts.resize_with(geom.nz, Vec::new);
-    for list in &mut scratch.plane_markers {
+    // Pass 2 (parallel over ranges of z-planes of the box): every marker is listed, in
+    // marker order, under each box plane its support reaches; a plane adds the
+    // contributions of its list into the task's plane buffer, then its rows into the field.
+    // Every node therefore receives its additions in the same order as in a serial spread,
+    // whatever the scheduling: bit-identical for any thread count.
+    let frame = sb.frame;
+    let [ex, ey, ez] = frame.extent;
+    sb.plane_markers.resize_with(ez, Vec::new);
+    for list in &mut sb.plane_markers {
         list.clear();
     }
     for (m, pl) in plans.iter().enumerate() {
         if pl.wsum > 0.0 {
             for k in 0..pl.st.width {
                 // On a lattice shorter than the support a plane repeats: list it once.
-                let list = &mut scratch.plane_markers[pl.st.zs[k]];
+                let list = &mut sb.plane_markers[pl.l[2][k]];
                 if list.last() != Some(&(m as u32)) {
                     list.push(m as u32);
                 }
             }
         }
     }
-    let generation = scratch.touched_generation;
-    let [fx, fy, fz] = force_field;
-    let plans_ref = &plans;
-    let lists = &scratch.plane_markers;
-    let one_plane = |(z, ((((fx, fy), fz), stamps), touched)): PlaneSlices<'_, T>| {
-        touched.clear();
-        let base = z * plane;
-        for &m in &lists[z] {
-            let pl = &plans_ref[m as usize];
-            let s = &pl.st;
-            for k in (0..s.width).filter(|&k| s.zs[k] == z) {
-                for j in 0..s.width {
-                    let wjk = s.w[1][j] * s.w[2][k];
-                    for i in 0..s.width {
-                        let n = s.index(geom, i, j, k);
-                        if n == OUTSIDE || !geom.fluid[n] {
-                            continue;
-                        }
-                        let w = s.w[0][i] * wjk;
-                        let l = n - base;
-                        fx[l] += T::from_f64(pl.g[0] * w);
-                        fy[l] += T::from_f64(pl.g[1] * w);
-                        fz[l] += T::from_f64(pl.g[2] * w);
-                        if stamps[l] != generation {
-                            stamps[l] = generation;
-                            touched.push(n);
-                        }
+    let (size, _) = axes(geom);
+    let plane = geom.nx * geom.ny;
+    let field = force_field
+        .each_mut()
+        .map(|f| SharedField(f.as_mut_ptr(), f.len()));
+    let per_task = ez.div_ceil(tasks).max(1);
+    let (plans_ref, lists, fluid_mask, words) = (&plans, &sb.plane_markers, &sb.fluid, sb.words);
+    // One task: box planes `first ..` (as many as `spans` holds) with one plane buffer.
+    let task = |(t, (buf, spans)): TaskSlices<'_, T>| -> usize {
+        let mut grown = 0;
+        for (q, spans) in spans.chunks_mut(ey).enumerate() {
+            let lz = t * per_task + q;
+            let list = &lists[lz];
+            if list.is_empty() {
+                continue;
+            }
+            for &m in list {
+                let pl = &plans_ref[m as usize];
+                grown += match pl.st.width {
+                    4 if pl.full => {
+                        add_marker::<T, 4>(pl, lz, ex, ey, words, fluid_mask, buf, spans)
                     }
+                    3 if pl.full => {
+                        add_marker::<T, 3>(pl, lz, ex, ey, words, fluid_mask, buf, spans)
+                    }
+                    2 if pl.full => {
+                        add_marker::<T, 2>(pl, lz, ex, ey, words, fluid_mask, buf, spans)
+                    }
+                    _ => add_marker_general(pl, lz, ex, ey, words, fluid_mask, buf, spans),
+                };
+            }
+            // Write-back of the rows written by this spread (fluid nodes only); the buffer
+            // rows return to zero.
+            let z = frame.lattice(2, lz, size[2]);
+            // SAFETY: lattice plane z belongs to box plane lz of this task only.
+            let [fx, fy, fz] = field.map(|f| unsafe { f.plane(z, plane) });
+            for (ly, span) in spans.iter_mut().enumerate() {
+                if span.0 & FRESH == 0 {
+                    continue;
+                }
+                span.0 &= !FRESH;
+                let (lo, hi) = (span.0 as usize, span.1 as usize);
+                let mask = &fluid_mask[(ly + ey * lz) * words..][..words];
+                let n = geom.index(frame.origin[0] + lo, frame.lattice(1, ly, size[1]), 0);
+                let row = &mut buf[ly * ex + lo..ly * ex + hi];
+                for (q, e) in row.iter_mut().enumerate() {
+                    let lx = lo + q;
+                    if mask[lx / 64] >> (lx % 64) & 1 == 1 {
+                        fx[n + q] += e[0];
+                        fy[n + q] += e[1];
+                        fz[n + q] += e[2];
+                    }
+                    *e = [T::ZERO; 4];
                 }
             }
         }
+        grown
     };
-    let stamps = &mut scratch.touched_stamp;
-    if pool {
-        fx.par_chunks_mut(plane)
-            .zip(fy.par_chunks_mut(plane))
-            .zip(fz.par_chunks_mut(plane))
-            .zip(stamps.par_chunks_mut(plane))
-            .zip(scratch.touched_parts.par_iter_mut())
-            .enumerate()
-            .filter(|(z, _)| !lists[*z].is_empty())
-            .for_each(one_plane);
-    } else {
-        fx.chunks_mut(plane)
-            .zip(fy.chunks_mut(plane))
-            .zip(fz.chunks_mut(plane))
-            .zip(stamps.chunks_mut(plane))
-            .zip(scratch.touched_parts.iter_mut())
-            .enumerate()
-            .filter(|(z, _)| !lists[*z].is_empty())
-            .for_each(one_plane);
-    }
-    for (z, part) in scratch.touched_parts.iter().enumerate() {
-        if !scratch.plane_markers[z].is_empty() {
-            scratch.touched.extend_from_slice(part);
+    let buf = typed::<T>(&mut sb.buf_f32, &mut sb.buf_f64);
+    let spans = &mut sb.spans;
+    let avx2 = crate::cache::has_avx2();
+    let task = |a| {
+        if avx2 {
+            // SAFETY: the CPU has AVX2 (checked at run time).
+            unsafe { with_avx2(|| task(a)) }
+        } else {
+            task(a)
         }
-    }
+    };
+    let grown: usize = if pool {
+        buf.par_chunks_mut(ex * ey)
+            .zip(spans.par_chunks_mut(per_task * ey))
+            .enumerate()
+            .map(task)
+            .sum()
+    } else {
+        buf.chunks_mut(ex * ey)
+            .zip(spans.chunks_mut(per_task * ey))
+            .enumerate()
+            .map(task)
+            .sum()
+    };
+    sb.touched += grown;
     scratch.spread_plans = plans;
     Ok(report)
 }
 
-/// One z-plane's share of a parallel spread: its index, its slices of the three force
-/// components and of the touched stamps, and its list of touched nodes.
-type PlaneSlices<'a, T> = (
-    usize,
-    (
-        (((&'a mut [T], &'a mut [T]), &'a mut [T]), &'a mut [u32]),
-        &'a mut Vec<usize>,
-    ),
-);
+/// Runs `f` compiled with AVX2 (the 4-lane f64 products and conversions of
+/// [`add_marker`] become single instructions; the values are the same IEEE operations).
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx2"))]
+unsafe fn with_avx2<R>(f: impl FnOnce() -> R) -> R {
+    f()
+}
 
-/// One marker's spreading: its stencil, its fluid weight W and F/W.
-#[derive(Debug, Clone, Copy, Default)]
+/// Adds the contributions of marker `pl` to box plane `lz` (the task's plane buffer `buf`)
+/// and widens the spans of its rows; returns the fluid nodes the spans gain. `W`: the
+/// kernel width, for a support with every x and y inside the lattice (`pl.full`): each row
+/// is `W` consecutive entries, one 4-lane multiply, conversion and add per node.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn add_marker<T: Real, const W: usize>(
+    pl: &SpreadPlan,
+    lz: usize,
+    ex: usize,
+    ey: usize,
+    words: usize,
+    fluid_mask: &[u64],
+    buf: &mut [[T; 4]],
+    spans: &mut [(u32, u32)],
+) -> usize {
+    let s = &pl.st;
+    let g = [pl.g[0], pl.g[1], pl.g[2], 0.0];
+    let lx0 = pl.l[0][0];
+    let mut grown = 0;
+    for k in (0..W).filter(|&k| pl.l[2][k] == lz) {
+        for j in 0..W {
+            let ly = pl.l[1][j];
+            let wjk = s.w[1][j] * s.w[2][k];
+            let row: &mut [[T; 4]; W] = (&mut buf[ly * ex + lx0..ly * ex + lx0 + W])
+                .try_into()
+                .expect("W entries");
+            for i in 0..W {
+                let w = s.w[0][i] * wjk;
+                for c in 0..4 {
+                    row[i][c] += T::from_f64(g[c] * w);
+                }
+            }
+            grown += widen(
+                &mut spans[ly],
+                lx0 as u32,
+                (lx0 + W) as u32,
+                &fluid_mask[(ly + ey * lz) * words..][..words],
+            );
+        }
+    }
+    grown
+}
+
+/// [`add_marker`] for any support (coordinates outside the lattice are skipped).
+#[allow(clippy::too_many_arguments)]
+fn add_marker_general<T: Real>(
+    pl: &SpreadPlan,
+    lz: usize,
+    ex: usize,
+    ey: usize,
+    words: usize,
+    fluid_mask: &[u64],
+    buf: &mut [[T; 4]],
+    spans: &mut [(u32, u32)],
+) -> usize {
+    let s = &pl.st;
+    let mut grown = 0;
+    for k in (0..s.width).filter(|&k| pl.l[2][k] == lz) {
+        for j in 0..s.width {
+            let ly = pl.l[1][j];
+            if ly == OUTSIDE {
+                continue;
+            }
+            let wjk = s.w[1][j] * s.w[2][k];
+            let row = &mut buf[ly * ex..(ly + 1) * ex];
+            let (mut lo, mut hi) = (FRESH - 1, 0);
+            for i in 0..s.width {
+                let lx = pl.l[0][i];
+                if lx == OUTSIDE {
+                    continue;
+                }
+                let w = s.w[0][i] * wjk;
+                let e = &mut row[lx];
+                e[0] += T::from_f64(pl.g[0] * w);
+                e[1] += T::from_f64(pl.g[1] * w);
+                e[2] += T::from_f64(pl.g[2] * w);
+                lo = lo.min(lx as u32);
+                hi = hi.max(lx as u32 + 1);
+            }
+            grown += widen(
+                &mut spans[ly],
+                lo,
+                hi,
+                &fluid_mask[(ly + ey * lz) * words..][..words],
+            );
+        }
+    }
+    grown
+}
+
+/// Widens `span` to cover [lo, hi) and flags it [`FRESH`]; returns the fluid nodes gained.
+#[inline(always)]
+fn widen(span: &mut (u32, u32), lo: u32, hi: u32, mask: &[u64]) -> usize {
+    let (slo, shi) = (span.0 & !FRESH, span.1);
+    let mut grown = 0;
+    if lo < slo || hi > shi {
+        let (nlo, nhi) = (lo.min(slo), hi.max(shi));
+        grown = count_bits(mask, nlo, nhi) - count_bits(mask, slo, shi);
+        *span = (nlo, nhi);
+    }
+    span.0 |= FRESH;
+    grown
+}
+
+/// Set bits of `mask` in [lo, hi) (0 for an empty span).
+#[inline]
+fn count_bits(mask: &[u64], lo: u32, hi: u32) -> usize {
+    (lo..hi)
+        .filter(|&x| mask[x as usize / 64] >> (x % 64) & 1 == 1)
+        .count()
+}
+
+/// One marker's spreading: its stencil, its fluid weight W, F/W and its support's box
+/// coordinates.
+#[derive(Debug, Clone, Copy)]
 pub(crate) struct SpreadPlan {
     st: Stencil,
     wsum: f64,
     g: [f64; 3],
+    l: [[usize; MAX_SUPPORT]; 3],
+    inside: bool,
+    /// Every x and y of the support is inside the lattice.
+    full: bool,
+}
+
+impl Default for SpreadPlan {
+    fn default() -> Self {
+        SpreadPlan {
+            st: Stencil::default(),
+            wsum: 0.0,
+            g: [0.0; 3],
+            l: [[OUTSIDE; MAX_SUPPORT]; 3],
+            inside: false,
+            full: false,
+        }
+    }
 }
 
 /// Zeroes the nodes of `force_field` written by [`spread`] since the last clear (cheaper than
-/// zeroing the whole field: only the capsule's neighbourhood).
+/// zeroing the whole field: only the capsule's neighbourhood, as contiguous rows).
 pub fn clear_spread<T: Real>(force_field: &mut [Vec<T>; 3], scratch: &mut Scratch) {
-    for &n in &scratch.touched {
+    let [nx, ny, nz] = scratch.dims;
+    let sb = &mut scratch.spread;
+    let frame = sb.frame;
+    let ey = frame.extent[1];
+    for (r, span) in sb.spans.iter_mut().enumerate() {
+        if span.0 < span.1 {
+            let y = frame.lattice(1, r % ey, ny);
+            let z = frame.lattice(2, r / ey, nz);
+            let n = frame.origin[0] + span.0 as usize + nx * (y + ny * z);
+            let len = (span.1 - span.0) as usize;
+            for f in force_field.iter_mut() {
+                f[n..n + len].iter_mut().for_each(|v| *v = T::ZERO);
+            }
+        }
+        *span = NO_SPAN;
+    }
+    for &(n, len) in &sb.runs {
         for f in force_field.iter_mut() {
-            f[n] = T::ZERO;
+            f[n..n + len].iter_mut().for_each(|v| *v = T::ZERO);
         }
     }
-    scratch.clear_touched();
+    sb.runs.clear();
+    sb.touched = 0;
 }
 
 /// Records every node where `force_field` is non-zero as written by the last spread, so that
 /// the next [`clear_spread`] zeroes it: what a restored force field (a checkpoint) needs
 /// with a fresh `scratch`.
 pub fn adopt_spread<T: Real>(force_field: &[Vec<T>; 3], scratch: &mut Scratch) {
-    scratch.clear_touched();
-    let n = force_field[0].len().min(scratch.touched_stamp.len());
-    for i in 0..n {
-        if force_field.iter().any(|f| f[i] != T::ZERO) {
-            scratch.touch(i);
+    let sb = &mut scratch.spread;
+    sb.forget();
+    let n = force_field[0].len().min(scratch.box_nodes);
+    let nonzero = |i: usize| force_field.iter().any(|f| f[i] != T::ZERO);
+    let mut i = 0;
+    while i < n {
+        if nonzero(i) {
+            let start = i;
+            while i < n && nonzero(i) {
+                i += 1;
+            }
+            sb.runs.push((start, i - start));
+            sb.touched += i - start;
+        } else {
+            i += 1;
         }
     }
 }

@@ -68,15 +68,70 @@ impl Stencil {
                 OUTSIDE
             }
         };
+        let ys = periodic_run(fy, geom.ny, width);
+        s.zs = periodic_run(fz, geom.nz, width);
         for j in 0..width {
             let o = j as i64;
             s.xs[j] = bounded(fx + o, geom.nx);
             s.ys[j] = if y_periodic {
-                (fy + o).rem_euclid(geom.ny as i64) as usize
+                ys[j]
             } else {
                 bounded(fy + o, geom.ny)
             };
-            s.zs[j] = (fz + o).rem_euclid(geom.nz as i64) as usize;
+        }
+        s
+    }
+
+    /// [`Stencil::new`] and the derivatives of its weights with respect to the marker
+    /// coordinates (as [`Kernel::weight_derivatives`], bit for bit), sharing the square
+    /// roots of φ and φ′.
+    #[inline]
+    pub fn with_derivatives(
+        kernel: Kernel,
+        geom: &Geometry,
+        p: Vec3,
+    ) -> (Stencil, [[f64; MAX_SUPPORT]; 3]) {
+        let mut s = Stencil::new_positions(kernel, geom, p);
+        let mut dw = [[0.0; MAX_SUPPORT]; 3];
+        for (a, c) in [p.x, p.y, p.z].into_iter().enumerate() {
+            let (_, w, d) = kernel.weights_and_derivatives(c);
+            s.w[a] = w;
+            dw[a] = d;
+        }
+        (s, dw)
+    }
+
+    /// The node coordinates of [`Stencil::new`] with zero weights.
+    #[inline]
+    fn new_positions(kernel: Kernel, geom: &Geometry, p: Vec3) -> Stencil {
+        let h = kernel.half_width();
+        let f = [p.x, p.y, p.z].map(|c| (c - h).floor() as i64 + 1);
+        let y_periodic = matches!(geom.shape, Shape::Channel { .. });
+        let width = kernel.support();
+        let mut s = Stencil {
+            width,
+            xs: [OUTSIDE; MAX_SUPPORT],
+            ys: [OUTSIDE; MAX_SUPPORT],
+            zs: periodic_run(f[2], geom.nz, width),
+            first: f,
+            w: [[0.0; MAX_SUPPORT]; 3],
+        };
+        let bounded = |v: i64, n: usize| {
+            if v >= 0 && (v as usize) < n {
+                v as usize
+            } else {
+                OUTSIDE
+            }
+        };
+        let ys = periodic_run(f[1], geom.ny, width);
+        for j in 0..width {
+            let o = j as i64;
+            s.xs[j] = bounded(f[0] + o, geom.nx);
+            s.ys[j] = if y_periodic {
+                ys[j]
+            } else {
+                bounded(f[1] + o, geom.ny)
+            };
         }
         s
     }
@@ -114,6 +169,26 @@ impl Stencil {
         }
         s
     }
+}
+
+/// `(first + j) mod n` for j < `width`, with at most one division (a 64-bit division costs
+/// tens of cycles, several per marker otherwise).
+#[inline]
+pub(crate) fn periodic_run(first: i64, n: usize, width: usize) -> [usize; MAX_SUPPORT] {
+    let mut out = [0; MAX_SUPPORT];
+    let mut c = if first >= 0 && (first as usize) < n {
+        first as usize
+    } else {
+        first.rem_euclid(n as i64) as usize
+    };
+    for o in out.iter_mut().take(width) {
+        *o = c;
+        c += 1;
+        if c == n {
+            c = 0;
+        }
+    }
+    out
 }
 
 /// Velocity of the wall that a solid node at lattice x (unwrapped, may lie outside the box)

@@ -1,0 +1,152 @@
+//! A box of lattice nodes around the markers' kernel support: the frame of the interpolation's
+//! velocity cache and of the spreading's accumulation buffer.
+//!
+//! # Why a box
+//! The capsule's support fits in a box of (d0 + 4 + 2·[`MARGIN`])³ nodes (64 000 at d0 = 32)
+//! while the lattice has 1.4 million box nodes: per-node data of the box stays in L2, and a
+//! row of the box is a contiguous run of the lattice (x is never periodic). The box is kept
+//! across steps while the support stays inside it (a capsule moves ≪ 1 Δx per step) and
+//! rebuilt around the current markers otherwise.
+//!
+//! # Periodic axes
+//! Box coordinates are offsets from a wrapped origin, `l = (c − o) mod n`; on a periodic axis
+//! the box covers at most the whole period (so two unwrapped coordinates never occupy two
+//! entries for one node), on a bounded axis it is clamped to `0..n`.
+
+use capsim_lattice::{Geometry, Shape};
+use capsim_membrane::Vec3;
+
+use crate::kernel::{Kernel, MAX_SUPPORT};
+use crate::stencil::{periodic_run, OUTSIDE};
+
+/// Extra nodes on each side of the support box, so that the box survives a few steps of
+/// capsule motion and the sub-Δx moves of the Runge–Kutta stages.
+pub(crate) const MARGIN: i64 = 2;
+
+/// Lattice size and periodicity per axis.
+#[inline]
+pub(crate) fn axes(geom: &Geometry) -> ([usize; 3], [bool; 3]) {
+    let y_periodic = matches!(geom.shape, Shape::Channel { .. });
+    ([geom.nx, geom.ny, geom.nz], [false, y_periodic, true])
+}
+
+/// First support index per axis of a marker at `p` (as [`Kernel::weights`]).
+#[inline]
+pub(crate) fn first(kernel: Kernel, p: Vec3) -> [i64; 3] {
+    let h = kernel.half_width();
+    [p.x, p.y, p.z].map(|c| (c - h).floor() as i64 + 1)
+}
+
+/// Origin and extent of a box of lattice nodes.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub(crate) struct Frame {
+    /// Wrapped origin per axis.
+    pub origin: [usize; 3],
+    /// Nodes per axis (all 0 before the first fit).
+    pub extent: [usize; 3],
+}
+
+impl Frame {
+    /// The box around the support of `positions` plus [`MARGIN`] (empty without markers).
+    pub fn fit(kernel: Kernel, geom: &Geometry, positions: &[Vec3]) -> Frame {
+        let mut frame = Frame::default();
+        if positions.is_empty() {
+            return frame;
+        }
+        let (size, periodic) = axes(geom);
+        let w = kernel.support() as i64;
+        let mut lo = [i64::MAX; 3];
+        let mut hi = [i64::MIN; 3];
+        for &p in positions {
+            let f = first(kernel, p);
+            for a in 0..3 {
+                lo[a] = lo[a].min(f[a]);
+                hi[a] = hi[a].max(f[a] + w - 1);
+            }
+        }
+        for a in 0..3 {
+            let n = size[a] as i64;
+            let (l, h) = (lo[a] - MARGIN, hi[a] + MARGIN);
+            if periodic[a] {
+                if h - l + 1 >= n {
+                    frame.origin[a] = 0;
+                    frame.extent[a] = size[a];
+                } else {
+                    frame.origin[a] = l.rem_euclid(n) as usize;
+                    frame.extent[a] = (h - l + 1) as usize;
+                }
+            } else {
+                let (l, h) = (l.max(0), h.min(n - 1));
+                frame.origin[a] = l as usize;
+                frame.extent[a] = if h >= l { (h - l + 1) as usize } else { 0 };
+            }
+        }
+        frame
+    }
+
+    /// Number of nodes in the box.
+    #[inline]
+    pub fn len(&self) -> usize {
+        self.extent.iter().product()
+    }
+
+    /// True before the first fit (or without markers).
+    #[inline]
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Box coordinate of lattice coordinate `c` on `axis` (lattice size `n`), or `None`
+    /// outside the box.
+    #[inline]
+    pub fn local(&self, axis: usize, c: usize, n: usize) -> Option<usize> {
+        let o = self.origin[axis];
+        let l = if c >= o { c - o } else { c + n - o };
+        (l < self.extent[axis]).then_some(l)
+    }
+
+    /// Lattice coordinate of box coordinate `l` on `axis` (lattice size `n`).
+    #[inline]
+    pub fn lattice(&self, axis: usize, l: usize, n: usize) -> usize {
+        let c = self.origin[axis] + l;
+        if c >= n {
+            c - n
+        } else {
+            c
+        }
+    }
+
+    /// Box coordinates of the support of a marker whose first support node is `f`
+    /// (unwrapped lattice coordinates) with `width` nodes per axis: [`OUTSIDE`] for a
+    /// bounded coordinate outside the lattice, `None` when a lattice node of the support is
+    /// not in the box.
+    #[inline]
+    pub fn support(
+        &self,
+        geom: &Geometry,
+        f: [i64; 3],
+        width: usize,
+    ) -> Option<[[usize; MAX_SUPPORT]; 3]> {
+        let (size, periodic) = axes(geom);
+        let mut l = [[OUTSIDE; MAX_SUPPORT]; 3];
+        for a in 0..3 {
+            let n = size[a] as i64;
+            let wrapped = if periodic[a] {
+                periodic_run(f[a], size[a], width)
+            } else {
+                [0; MAX_SUPPORT]
+            };
+            for i in 0..width {
+                let c = if periodic[a] {
+                    wrapped[i]
+                } else if (0..n).contains(&(f[a] + i as i64)) {
+                    (f[a] + i as i64) as usize
+                } else {
+                    continue;
+                };
+                l[a][i] = self.local(a, c, size[a])?;
+            }
+        }
+        Some(l)
+    }
+}
