@@ -11,20 +11,27 @@ fn coarse() -> CapsuleParams {
     }
 }
 
-#[test]
-fn capsule_migrates_to_the_axis_deforms_and_keeps_its_volume() {
-    let mut sim = CapsuleInTube::<f32>::new(coarse()).unwrap();
-    let r0 = sim.observe().unwrap().r_over_r;
+/// Steps `sim` to γ̇m t = `end`, observing every `every` steps; returns the peak D12 and the
+/// largest |ΔV|/V0 seen.
+fn run_to(sim: &mut CapsuleInTube<f32>, end: f64, every: usize) -> (f64, f64) {
     let mut d12_max = 0.0f64;
     let mut dv_max = 0.0f64;
-    while sim.gamma_t() < 1.0 {
-        for _ in 0..50 {
+    while sim.gamma_t() < end {
+        for _ in 0..every {
             sim.step().unwrap();
         }
         let o = sim.observe().unwrap();
         d12_max = d12_max.max(o.d12);
         dv_max = dv_max.max(o.volume_error.abs());
     }
+    (d12_max, dv_max)
+}
+
+#[test]
+fn capsule_migrates_to_the_axis_deforms_and_keeps_its_volume() {
+    let mut sim = CapsuleInTube::<f32>::new(coarse()).unwrap();
+    let r0 = sim.observe().unwrap().r_over_r;
+    let (d12_max, dv_max) = run_to(&mut sim, 1.0, 50);
     let r1 = sim.observe().unwrap().r_over_r;
     // Axial migration (the paper's effect): measured 0.45 → 0.36 at resolution 12 by
     // γ̇m t = 0.8. A sign or step-order error in the coupling leaves it in place or drives
@@ -75,16 +82,7 @@ fn paper_start_runs_with_the_halfway_wall_at_low_lattice_velocity() {
         ..coarse()
     })
     .unwrap();
-    let mut d12_max = 0.0f64;
-    let mut dv_max = 0.0f64;
-    while sim.gamma_t() < 1.0 {
-        for _ in 0..50 {
-            sim.step().unwrap();
-        }
-        let o = sim.observe().unwrap();
-        d12_max = d12_max.max(o.d12);
-        dv_max = dv_max.max(o.volume_error.abs());
-    }
+    let (d12_max, dv_max) = run_to(&mut sim, 1.0, 50);
     let o = sim.observe().unwrap();
     // Migration away from the wall: 0.05 R at γ̇m t = 1 is 5× the step-to-step wobble.
     assert!(o.r_over_r < 0.50, "r/R = {} at γ̇m t = 1", o.r_over_r);
@@ -270,15 +268,8 @@ fn strong_pulsation_passes_its_peak_at_resolution_12_with_the_halfway_wall() {
         ..coarse()
     })
     .unwrap();
-    let mut d12_max = 0.0f64;
-    while sim.gamma_t() < 0.7 {
-        for _ in 0..100 {
-            sim.step().unwrap();
-        }
-        let o = sim.observe().unwrap();
-        assert!(o.volume_error.abs() < 1e-5, "{o:?}");
-        d12_max = d12_max.max(o.d12);
-    }
+    let (d12_max, dv_max) = run_to(&mut sim, 0.7, 100);
+    assert!(dv_max < 1e-5, "volume error {dv_max}");
     // The peak forcing stretches the capsule hard (0.527 measured at γ̇m t = 0.5).
     assert!(d12_max > 0.4, "peak D12 {d12_max}");
 }

@@ -48,36 +48,11 @@ impl Stencil {
     /// The support of a marker at `p` (lattice units) with `kernel` on `geom`.
     #[inline]
     pub fn new(kernel: Kernel, geom: &Geometry, p: Vec3) -> Stencil {
-        let (fx, wx) = kernel.weights(p.x);
-        let (fy, wy) = kernel.weights(p.y);
-        let (fz, wz) = kernel.weights(p.z);
-        let y_periodic = matches!(geom.shape, Shape::Channel { .. });
-        let width = kernel.support();
-        let mut s = Stencil {
-            width,
-            xs: [OUTSIDE; MAX_SUPPORT],
-            ys: [OUTSIDE; MAX_SUPPORT],
-            zs: [0; MAX_SUPPORT],
-            first: [fx, fy, fz],
-            w: [wx, wy, wz],
-        };
-        let bounded = |v: i64, n: usize| {
-            if v >= 0 && (v as usize) < n {
-                v as usize
-            } else {
-                OUTSIDE
-            }
-        };
-        let ys = periodic_run(fy, geom.ny, width);
-        s.zs = periodic_run(fz, geom.nz, width);
-        for j in 0..width {
-            let o = j as i64;
-            s.xs[j] = bounded(fx + o, geom.nx);
-            s.ys[j] = if y_periodic {
-                ys[j]
-            } else {
-                bounded(fy + o, geom.ny)
-            };
+        let mut s = Stencil::new_positions(kernel, geom, p);
+        for (a, c) in [p.x, p.y, p.z].into_iter().enumerate() {
+            let (first, w) = kernel.weights(c);
+            debug_assert_eq!(first, s.first[a], "same first node as new_positions");
+            s.w[a] = w;
         }
         s
     }
