@@ -24,6 +24,18 @@
 //! markers are independent and run in parallel. Each marker's sum is computed by one thread
 //! in the same order as before and each node velocity by the same operations as
 //! `Fluid::density_velocity`, so the result is bit-identical for any number of threads.
+//!
+//! # Visiting order
+//! The markers of an icosphere are numbered by subdivision level, so consecutive indices lie
+//! all over the capsule: a parallel task of [`MARKER_CHUNK`] markers in index order reads
+//! supports anywhere in the 2 MB cache, and half of them were evaluated (written) by the other
+//! core. The interpolation therefore visits the markers in the order of their support's box
+//! z-plane, then y, then x (`order`, refreshed every [`ORDER_REFRESH`] interpolations, when
+//! the box is rebuilt and when the marker count changes). Each task then reads a compact slab
+//! of the box, the one its own thread evaluated. Only the visiting order changes: each
+//! marker's sum is the same, bit for bit. Measured at d0 = 32 (2562 markers, 2 threads): the
+//! busy time per thread of the interpolation pass fell from 0.78 to 0.50 ms per step
+//! (docs/performance.md, session 5).
 
 use capsim_lattice::{Geometry, Shape};
 use capsim_membrane::Vec3;
@@ -36,6 +48,13 @@ use crate::stencil::{wall_velocity, Stencil, OUTSIDE};
 
 /// Markers per parallel task (a marker costs ~0.2-1 µs; below this rayon's overhead shows).
 const MARKER_CHUNK: usize = 64;
+
+/// Interpolations between two refreshes of the visiting order (it only affects speed; a
+/// capsule moves ≪ 1 Δx per step).
+const ORDER_REFRESH: u32 = 16;
+
+/// One marker's interpolated value and gradient, in visiting order before the scatter.
+type Interpolated = (Vec3, [Vec3; 3]);
 
 /// Runs per call of [`VelocitySource::velocity_runs`] (a box plane at d0 = 32 has ~100; the
 /// batch lives on the stack, 48 bytes a run).
@@ -61,6 +80,14 @@ pub(crate) struct NodeCache {
     have_gen: Vec<u32>,
     /// Fluid generation (bumped whenever the field may have changed).
     pub(crate) generation: u32,
+    /// Marker indices in visiting order (see the module docs), its sort keys, the box it
+    /// was sorted in and the interpolations since.
+    order: Vec<u32>,
+    order_keys: Vec<u64>,
+    order_frame: Frame,
+    order_age: u32,
+    /// The interpolated values in visiting order.
+    ordered: Vec<Interpolated>,
 }
 
 /// True when every solid node carries zero velocity (a tube, or a channel with walls at
@@ -665,48 +692,96 @@ impl NodeCache {
         params: &IbmParams,
     ) -> InterpolationReport {
         let nodes_evaluated = self.prepare(source, positions, geom, params);
+        self.refresh_order(params.kernel, geom, positions);
         let fast = walls_at_rest(geom) && params.wall != WallTreatment::Image;
+        let mut ordered = std::mem::take(&mut self.ordered);
+        ordered.resize(positions.len(), (Vec3::ZERO, [Vec3::ZERO; 3]));
         let this = &*self;
         let avx2 = has_avx2();
-        let chunk = |(out, pos): (&mut [O], &[Vec3])| {
+        let chunk = |(out, idx): (&mut [Interpolated], &[u32])| {
             #[cfg(target_arch = "x86_64")]
             if avx2 {
                 // SAFETY: the CPU has AVX2 (checked at run time).
-                return unsafe { this.chunk_avx2::<GRAD, O>(geom, params, fast, out, pos, &put) };
+                return unsafe { this.chunk_avx2::<GRAD>(geom, params, fast, out, idx, positions) };
             }
             let _ = avx2;
-            this.chunk::<GRAD, O>(geom, params, fast, out, pos, &put)
+            this.chunk::<GRAD>(geom, params, fast, out, idx, positions)
         };
         let mut report = if in_rayon_pool() {
-            out.par_chunks_mut(MARKER_CHUNK)
-                .zip(positions.par_chunks(MARKER_CHUNK))
+            ordered
+                .par_chunks_mut(MARKER_CHUNK)
+                .zip(this.order.par_chunks(MARKER_CHUNK))
                 .map(chunk)
                 .reduce(InterpolationReport::default, add_reports)
         } else {
-            out.chunks_mut(MARKER_CHUNK)
-                .zip(positions.chunks(MARKER_CHUNK))
+            ordered
+                .chunks_mut(MARKER_CHUNK)
+                .zip(this.order.chunks(MARKER_CHUNK))
                 .map(chunk)
                 .fold(InterpolationReport::default(), add_reports)
         };
+        for (&(v, g), &k) in ordered.iter().zip(&self.order) {
+            put(&mut out[k as usize], v, g);
+        }
+        self.ordered = ordered;
         report.nodes_evaluated = nodes_evaluated;
         report
     }
 
-    /// Interpolates the markers `pos` into `out` (one parallel task).
+    /// Re-sorts the visiting order (module docs) when it is [`ORDER_REFRESH`] interpolations
+    /// old, the box changed or the marker count changed. Allocation-free at a fixed marker
+    /// count.
+    fn refresh_order(&mut self, kernel: Kernel, geom: &Geometry, positions: &[Vec3]) {
+        self.order_age += 1;
+        if self.order.len() == positions.len()
+            && self.order_frame == self.frame
+            && self.order_age < ORDER_REFRESH
+        {
+            return;
+        }
+        self.order_age = 0;
+        self.order_frame = self.frame;
+        let (size, periodic) = axes(geom);
+        let frame = self.frame;
+        // Box coordinate of the first support node per axis, clamped into 10 bits (the key
+        // only orders: a larger coordinate just sorts last, which costs speed, not values).
+        let local = |a: usize, c: i64| -> u64 {
+            let n = size[a] as i64;
+            let c = if periodic[a] {
+                c.rem_euclid(n) as usize
+            } else {
+                c.clamp(0, n - 1) as usize
+            };
+            frame.local(a, c, size[a]).unwrap_or(0).min(1023) as u64
+        };
+        self.order_keys.clear();
+        self.order_keys
+            .extend(positions.iter().enumerate().map(|(k, &p)| {
+                let f = first(kernel, p);
+                let key = (local(2, f[2]) << 20) | (local(1, f[1]) << 10) | local(0, f[0]);
+                (key << 32) | k as u64
+            }));
+        self.order_keys.sort_unstable();
+        self.order.clear();
+        self.order
+            .extend(self.order_keys.iter().map(|&k| (k & 0xffff_ffff) as u32));
+    }
+
+    /// Interpolates the markers `idx` (positions from `positions`) into `out`, in the order
+    /// of `idx` (one parallel task).
     #[inline(always)]
-    fn chunk<const GRAD: bool, O>(
+    fn chunk<const GRAD: bool>(
         &self,
         geom: &Geometry,
         params: &IbmParams,
         fast: bool,
-        out: &mut [O],
-        pos: &[Vec3],
-        put: &impl Fn(&mut O, Vec3, [Vec3; 3]),
+        out: &mut [Interpolated],
+        idx: &[u32],
+        positions: &[Vec3],
     ) -> InterpolationReport {
         let mut r = InterpolationReport::default();
-        for (o, &p) in out.iter_mut().zip(pos) {
-            let (v, g) = self.interpolate_one::<GRAD>(geom, params, fast, p, &mut r);
-            put(o, v, g);
+        for (o, &k) in out.iter_mut().zip(idx) {
+            *o = self.interpolate_one::<GRAD>(geom, params, fast, positions[k as usize], &mut r);
         }
         r
     }
@@ -716,16 +791,16 @@ impl NodeCache {
     /// are the same: IEEE operations, no contraction into FMA.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn chunk_avx2<const GRAD: bool, O>(
+    unsafe fn chunk_avx2<const GRAD: bool>(
         &self,
         geom: &Geometry,
         params: &IbmParams,
         fast: bool,
-        out: &mut [O],
-        pos: &[Vec3],
-        put: &impl Fn(&mut O, Vec3, [Vec3; 3]),
+        out: &mut [Interpolated],
+        idx: &[u32],
+        positions: &[Vec3],
     ) -> InterpolationReport {
-        self.chunk::<GRAD, O>(geom, params, fast, out, pos, put)
+        self.chunk::<GRAD>(geom, params, fast, out, idx, positions)
     }
 
     /// Nodes of the current box (diagnostics).

@@ -248,3 +248,51 @@ fn spreading_is_bit_identical_across_threads_and_to_the_serial_sum() {
         }
     }
 }
+
+/// The interpolation visits markers in a spatial order that it re-sorts every few calls, when
+/// the box changes and when the marker count changes: none of it may change a value. A
+/// reversed, then shortened marker list, interpolated more often than the refresh period,
+/// gives the reference for every marker, bit for bit, on 1 and 2 threads.
+#[test]
+fn visiting_order_changes_no_value() {
+    let g = Geometry::tube(12.0, [0.31, 0.27], 40).unwrap();
+    let Shape::Tube { axis, .. } = g.shape else {
+        unreachable!()
+    };
+    let m = Mesh::icosphere(suggest_level(12.0).unwrap(), 6.0).unwrap();
+    // Across the periodic seam along z, so that the sort key wraps.
+    let c = Vec3::new(axis[0] + 1.1, axis[1] + 0.4, 39.2);
+    let mut pos: Vec<Vec3> = m.reference.iter().rev().map(|&p| p + c).collect();
+    let mut fluid: Fluid<f64> = Fluid::new(g.clone(), FluidConfig::default()).unwrap();
+    fluid.set_equilibrium(|x, y, z| {
+        let (x, y, z) = (x as f64, y as f64, z as f64);
+        [
+            1e-3 * (0.3 * y).sin(),
+            2e-3 * (0.2 * z).cos(),
+            1e-2 + 1e-4 * x * y,
+        ]
+    });
+    let src = FluidVelocity {
+        fluid: &fluid,
+        uniform_force: [0.0; 3],
+    };
+    let params = IbmParams::default();
+    for t in [1, 2] {
+        pool(t).install(|| {
+            let mut s = Scratch::new(&g, pos.len(), params.kernel);
+            for call in 0..40 {
+                if call == 20 {
+                    pos.truncate(pos.len() - 7);
+                }
+                let want: Vec<Vec3> = pos
+                    .iter()
+                    .map(|&p| reference(&src, &g, &params, p))
+                    .collect();
+                let mut u = vec![Vec3::ZERO; pos.len()];
+                interpolate(&mut u, &mut s, &src, &pos, &g, &params).unwrap();
+                assert_eq!(bits(&u), bits(&want), "call {call}, {t} threads");
+            }
+        });
+        pos = m.reference.iter().rev().map(|&p| p + c).collect();
+    }
+}
