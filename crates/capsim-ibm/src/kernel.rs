@@ -119,6 +119,9 @@ impl Kernel {
     #[inline]
     pub fn weight_derivatives(self, x: f64) -> [f64; MAX_SUPPORT] {
         let first = (x - self.half_width()).floor() as i64 + 1;
+        if self == Kernel::Peskin4 {
+            return peskin4_row(x - (first + 1) as f64).1;
+        }
         let mut w = [0.0; MAX_SUPPORT];
         for (j, wj) in w.iter_mut().take(self.support()).enumerate() {
             *wj = self.dphi(x - (first + j as i64) as f64);
@@ -126,19 +129,20 @@ impl Kernel {
         w
     }
 
-    /// [`Kernel::weights`] and [`Kernel::weight_derivatives`] at once, bit for bit: the
-    /// Peskin kernel's φ and φ′ share their square root (half the cost of the pair).
+    /// [`Kernel::weights`] and [`Kernel::weight_derivatives`] at once, bit for bit (for the
+    /// Peskin kernel one square root and one division for the whole row: [`peskin4_row`]).
     #[inline]
     pub fn weights_and_derivatives(self, x: f64) -> (i64, [f64; MAX_SUPPORT], [f64; MAX_SUPPORT]) {
         let first = (x - self.half_width()).floor() as i64 + 1;
+        if self == Kernel::Peskin4 {
+            let (w, dw) = peskin4_row(x - (first + 1) as f64);
+            return (first, w, dw);
+        }
         let mut w = [0.0; MAX_SUPPORT];
         let mut dw = [0.0; MAX_SUPPORT];
         for j in 0..self.support() {
             let r = x - (first + j as i64) as f64;
-            (w[j], dw[j]) = match self {
-                Kernel::Peskin4 => peskin4_pair(r),
-                _ => (self.phi(r), self.dphi(r)),
-            };
+            (w[j], dw[j]) = (self.phi(r), self.dphi(r));
         }
         (first, w, dw)
     }
@@ -151,6 +155,9 @@ impl Kernel {
     #[inline]
     pub fn weights(self, x: f64) -> (i64, [f64; MAX_SUPPORT]) {
         let first = (x - self.half_width()).floor() as i64 + 1;
+        if self == Kernel::Peskin4 {
+            return (first, peskin4_weights(x - (first + 1) as f64));
+        }
         let mut w = [0.0; MAX_SUPPORT];
         for (j, wj) in w.iter_mut().take(self.support()).enumerate() {
             *wj = self.phi(x - (first + j as i64) as f64);
@@ -159,29 +166,48 @@ impl Kernel {
     }
 }
 
-/// (φ4(r), φ4′(r)) with the operations of [`Kernel::phi`] and [`Kernel::dphi`], one square
-/// root: the clamps differ (φ takes √max(q, 0), φ′ √max(q, 1e-300)), so the shared root is
-/// replaced for φ′ only where q < 1e-300.
+/// The four Peskin weights of a row, φ4(x − (first + j)) for j = 0..4, from
+/// t = x − (first + 1) ∈ [0, 1). The four offsets are 1 + t, t, t − 1 and t − 2, and the
+/// radicands of both branches of φ4 reduce to the same S² = 1 + 4t − 4t² ∈ [1, 2]:
+///
+/// w = [(3 − 2t − S), (3 − 2t + S), (1 + 2t + S), (1 + 2t − S)]/8.
+///
+/// One square root per row instead of four; the same values as [`Kernel::phi`] up to
+/// round-off (test `row_form_matches_the_scalar_kernel`).
 #[inline]
-fn peskin4_pair(r: f64) -> (f64, f64) {
-    let (a, sign) = (r.abs(), if r < 0.0 { -1.0 } else { 1.0 });
-    if a < 1.0 {
-        let s = (1.0 + 4.0 * a - 4.0 * a * a).sqrt();
-        (
-            (3.0 - 2.0 * a + s) * 0.125,
-            sign * ((-2.0 + (2.0 - 4.0 * a) / s) * 0.125),
-        )
-    } else if a < 2.0 {
-        let q = -7.0 + 12.0 * a - 4.0 * a * a;
-        let s = q.max(0.0).sqrt();
-        let sd = if q >= 1e-300 { s } else { 1e-300f64.sqrt() };
-        (
-            (5.0 - 2.0 * a - s) * 0.125,
-            sign * ((-2.0 - (6.0 - 4.0 * a) / sd) * 0.125),
-        )
-    } else {
-        (0.0, sign * 0.0)
-    }
+fn peskin4_weights(t: f64) -> [f64; MAX_SUPPORT] {
+    let s = (1.0 + 4.0 * t - 4.0 * t * t).sqrt();
+    let (a, b) = (3.0 - 2.0 * t, 1.0 + 2.0 * t);
+    [
+        (a - s) * 0.125,
+        (a + s) * 0.125,
+        (b + s) * 0.125,
+        (b - s) * 0.125,
+    ]
+}
+
+/// [`peskin4_weights`] and the derivatives dw_j = φ4′(x − (first + j)) with respect to x:
+/// with D = (2 − 4t)/S, dw = [(−2 − D), (−2 + D), (2 + D), (2 − D)]/8 (one division per
+/// row). Σ dw = 0 and Σ j dw_j = 1 hold term by term.
+#[inline]
+fn peskin4_row(t: f64) -> ([f64; MAX_SUPPORT], [f64; MAX_SUPPORT]) {
+    let s = (1.0 + 4.0 * t - 4.0 * t * t).sqrt();
+    let (a, b) = (3.0 - 2.0 * t, 1.0 + 2.0 * t);
+    let d = (2.0 - 4.0 * t) / s;
+    (
+        [
+            (a - s) * 0.125,
+            (a + s) * 0.125,
+            (b + s) * 0.125,
+            (b - s) * 0.125,
+        ],
+        [
+            (-2.0 - d) * 0.125,
+            (-2.0 + d) * 0.125,
+            (2.0 + d) * 0.125,
+            (2.0 - d) * 0.125,
+        ],
+    )
 }
 
 #[cfg(test)]
@@ -273,6 +299,45 @@ mod tests {
                 assert_eq!(first, f2);
                 assert_eq!(w.map(f64::to_bits), w2.map(f64::to_bits), "{k:?} x={x}");
                 assert_eq!(dw.map(f64::to_bits), dw2.map(f64::to_bits), "{k:?} x={x}");
+            }
+        }
+    }
+
+    #[test]
+    fn row_form_matches_the_scalar_kernel() {
+        // The row form reduces both radicands of φ4 to 1 + 4t − 4t² ∈ [1, 2]: the same real
+        // numbers, so the weights agree with φ to a few ulp (1e-15) and the derivatives with
+        // φ′ to 1e-14 (a quotient by S ≥ 1).
+        let k = Kernel::Peskin4;
+        let extra = [
+            0.0,
+            0.5,
+            1.0,
+            1.5,
+            2.0,
+            -0.5,
+            -1.0,
+            1e-17,
+            3.0 - 1e-16,
+            37.999_999_999,
+        ];
+        for x in samples(5000).chain(extra) {
+            let (first, w) = k.weights(x);
+            let dw = k.weight_derivatives(x);
+            for j in 0..4 {
+                let r = x - (first + j as i64) as f64;
+                assert!(
+                    (w[j] - k.phi(r)).abs() < 1e-15,
+                    "x={x} j={j}: {} vs {}",
+                    w[j],
+                    k.phi(r)
+                );
+                assert!(
+                    (dw[j] - k.dphi(r)).abs() < 1e-14,
+                    "x={x} j={j}: {} vs {}",
+                    dw[j],
+                    k.dphi(r)
+                );
             }
         }
     }

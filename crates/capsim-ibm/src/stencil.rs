@@ -58,8 +58,8 @@ impl Stencil {
     }
 
     /// [`Stencil::new`] and the derivatives of its weights with respect to the marker
-    /// coordinates (as [`Kernel::weight_derivatives`], bit for bit), sharing the square
-    /// roots of φ and φ′.
+    /// coordinates (as [`Kernel::weight_derivatives`], bit for bit; for the Peskin kernel one
+    /// square root and one division per axis).
     #[inline]
     pub fn with_derivatives(
         kernel: Kernel,
