@@ -682,10 +682,10 @@ impl NodeCache {
 
     /// Mark, evaluate, then interpolate every marker (in parallel inside a pool) and hand
     /// its value (and with `GRAD` its gradient) to `put` for its output slot.
-    fn interpolate_into<const GRAD: bool, O: Send, S: VelocitySource>(
+    fn interpolate_into<const GRAD: bool, O, S: VelocitySource>(
         &mut self,
         out: &mut [O],
-        put: impl Fn(&mut O, Vec3, [Vec3; 3]) + Sync,
+        put: impl Fn(&mut O, Vec3, [Vec3; 3]),
         source: &S,
         positions: &[Vec3],
         geom: &Geometry,

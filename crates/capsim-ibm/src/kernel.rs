@@ -277,22 +277,26 @@ mod tests {
         }
     }
 
+    /// Marker coordinates on and next to the branch points of the kernels (nodes, half
+    /// nodes, a denormal-scale offset, just below an integer, a large coordinate).
+    const EDGES: [f64; 11] = [
+        0.0,
+        0.5,
+        1.0,
+        1.5,
+        2.0,
+        -0.5,
+        -1.0,
+        -2.0,
+        1e-17,
+        3.0 - 1e-16,
+        37.999_999_999,
+    ];
+
     #[test]
     fn weights_and_derivatives_are_the_separate_calls_bit_for_bit() {
-        let extra = [
-            0.0,
-            0.5,
-            1.0,
-            1.5,
-            2.0,
-            -0.5,
-            -1.0,
-            -2.0,
-            1e-17,
-            3.0 - 1e-16,
-        ];
         for k in ALL {
-            for x in samples(5000).chain(extra) {
+            for x in samples(5000).chain(EDGES) {
                 let (first, w) = k.weights(x);
                 let dw = k.weight_derivatives(x);
                 let (f2, w2, dw2) = k.weights_and_derivatives(x);
@@ -309,19 +313,7 @@ mod tests {
         // numbers, so the weights agree with φ to a few ulp (1e-15) and the derivatives with
         // φ′ to 1e-14 (a quotient by S ≥ 1).
         let k = Kernel::Peskin4;
-        let extra = [
-            0.0,
-            0.5,
-            1.0,
-            1.5,
-            2.0,
-            -0.5,
-            -1.0,
-            1e-17,
-            3.0 - 1e-16,
-            37.999_999_999,
-        ];
-        for x in samples(5000).chain(extra) {
+        for x in samples(5000).chain(EDGES) {
             let (first, w) = k.weights(x);
             let dw = k.weight_derivatives(x);
             for j in 0..4 {

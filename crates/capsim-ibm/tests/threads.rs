@@ -58,17 +58,24 @@ fn pool(t: usize) -> rayon::ThreadPool {
         .unwrap()
 }
 
-#[test]
-fn bit_identical_across_threads_and_to_the_plain_sum() {
-    // Tube R = 12, capsule of diameter 12 close to the wall (support reaches solid nodes),
-    // wrapped across the periodic seam along z.
+/// Tube R = 12 (axis off the lattice), 40 nodes long, and the markers of a capsule of
+/// diameter 12 centred at the axis plus (dx, dy), at height z.
+fn tube_with_capsule(dx: f64, dy: f64, z: f64) -> (Geometry, Vec<Vec3>) {
     let g = Geometry::tube(12.0, [0.31, 0.27], 40).unwrap();
     let Shape::Tube { axis, .. } = g.shape else {
         unreachable!()
     };
     let m = Mesh::icosphere(suggest_level(12.0).unwrap(), 6.0).unwrap();
-    let c = Vec3::new(axis[0] + 5.3, axis[1] - 0.3, 1.7);
-    let pos: Vec<Vec3> = m.reference.iter().map(|&p| p + c).collect();
+    let c = Vec3::new(axis[0] + dx, axis[1] + dy, z);
+    let pos = m.reference.iter().map(|&p| p + c).collect();
+    (g, pos)
+}
+
+#[test]
+fn bit_identical_across_threads_and_to_the_plain_sum() {
+    // Capsule close to the wall (support reaches solid nodes), wrapped across the periodic
+    // seam along z.
+    let (g, pos) = tube_with_capsule(5.3, -0.3, 1.7);
     let mut fluid: Fluid<f32> = Fluid::new(g.clone(), FluidConfig::default()).unwrap();
     fluid.set_equilibrium(|x, y, z| {
         let (x, y, z) = (x as f64, y as f64, z as f64);
@@ -255,14 +262,10 @@ fn spreading_is_bit_identical_across_threads_and_to_the_serial_sum() {
 /// gives the reference for every marker, bit for bit, on 1 and 2 threads.
 #[test]
 fn visiting_order_changes_no_value() {
-    let g = Geometry::tube(12.0, [0.31, 0.27], 40).unwrap();
-    let Shape::Tube { axis, .. } = g.shape else {
-        unreachable!()
-    };
-    let m = Mesh::icosphere(suggest_level(12.0).unwrap(), 6.0).unwrap();
-    // Across the periodic seam along z, so that the sort key wraps.
-    let c = Vec3::new(axis[0] + 1.1, axis[1] + 0.4, 39.2);
-    let mut pos: Vec<Vec3> = m.reference.iter().rev().map(|&p| p + c).collect();
+    // Across the periodic seam along z, so that the sort key wraps; markers reversed.
+    let (g, mut pos) = tube_with_capsule(1.1, 0.4, 39.2);
+    pos.reverse();
+    let reversed = pos.clone();
     let mut fluid: Fluid<f64> = Fluid::new(g.clone(), FluidConfig::default()).unwrap();
     fluid.set_equilibrium(|x, y, z| {
         let (x, y, z) = (x as f64, y as f64, z as f64);
@@ -293,6 +296,6 @@ fn visiting_order_changes_no_value() {
                 assert_eq!(bits(&u), bits(&want), "call {call}, {t} threads");
             }
         });
-        pos = m.reference.iter().rev().map(|&p| p + c).collect();
+        pos = reversed.clone();
     }
 }
