@@ -27,11 +27,17 @@ proptest! {
 
     #[test]
     fn volume_correction_any_seed(seed in 0u64..10_000) {
-        let (after, shift_n, _, before) = case_volume_correction(3, seed);
+        let (after, shift_n, shift_r, before) = case_volume_correction(3, seed);
         prop_assert!((before - 0.01).abs() < 1e-12);
         // Newton on the exact cubic: round-off residual.
         prop_assert!(after <= 1e-12, "after {after:e}");
-        // Issue bound 1e-5·a0 on the centroid shift of the normal step itself.
-        prop_assert!(shift_n <= 1e-5, "shift {shift_n:e}");
+        // Issue bound 1e-5·a0 on the centroid shift of the correction the coupling runs (with
+        // the re-centring): round-off, measured ≤ 1.9e-15 over all 10 000 seeds.
+        prop_assert!(shift_r <= 1e-12, "re-centred shift {shift_r:e}");
+        // The normal step alone moves the centroid by the mean vertex normal of the perturbed
+        // mesh: measured over all 10 000 seeds of this domain (session 6) mean 4.1e-6, max
+        // 1.21e-5 (seed 5258; 8 seeds above 1e-5, which made a 1e-5 bound fail in about 2 % of
+        // the runs). Bound 2e-5: the exhaustive maximum with a margin of 1.6.
+        prop_assert!(shift_n <= 2e-5, "normal-step shift {shift_n:e}");
     }
 }
