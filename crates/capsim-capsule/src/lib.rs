@@ -16,6 +16,14 @@
 //! 6. only for λ ≠ 1: the inside/outside indicator and the local relaxation rate
 //!    (every `indicator_interval` steps). A λ = 1 scene never enables the relaxation field.
 //!
+//! **Split step (two or more threads).** Phases 2–5 read the fluid only in the planes of the
+//! kernel support of X^n and write the force field only there (X^{n+1} is within 0.1 Δx), so
+//! [`CapsuleInTube::step`] sweeps those planes plus one on each side first, evaluates the node
+//! velocities of the support, and runs the rest of phases 2–5 beside the sweep of the other
+//! planes (`Fluid::step_overlapped`). The order of the arithmetic is unchanged: the run is
+//! bit-identical to the plain order (tests in `tests/state.rs`). At capsule diameter 32 this
+//! hides about 4 ms of the coupling's 4.5 ms per step (docs/performance.md, session 6).
+//!
 //! Units: lattice units inside; [`Observation`] reports dimensionless γ̇m t, r/R, D12 and
 //! relative errors. The migration time T* is the first time the centroid's distance to the
 //! axis falls below `migration_threshold` (in units of R), linearly interpolated between the
@@ -23,10 +31,12 @@
 #![warn(missing_docs)]
 
 use capsim_ibm::{
-    advect_markers, clear_spread, indicator::Indicator, markers_outside, spread, FluidVelocity,
-    IbmError, IbmParams, Scratch,
+    advect_markers, advect_prepared, clear_spread, indicator::Indicator, markers_outside,
+    prepare_advection, spread, support_planes, FluidVelocity, IbmError, IbmParams, Scratch,
 };
-use capsim_lattice::{Fluid, FluidConfig, FluidError, Geometry, PulsatileForcing, Real, Shape};
+use capsim_lattice::{
+    Fluid, FluidConfig, FluidError, Geometry, Overlap, PlaneSpan, PulsatileForcing, Real, Shape,
+};
 use capsim_membrane::{
     suggest_level, BendingParams, ElasticParams, Law, Membrane, MembraneError, MembraneParams,
     Vec3, Workspace,
@@ -108,10 +118,16 @@ pub struct PhaseTimes {
     pub spread: f64,
     /// Inside/outside indicator and relaxation field (λ ≠ 1 only).
     pub indicator: f64,
+    /// The part of the coupling phases above that ran beside the fluid sweep (split steps,
+    /// [`CapsuleInTube::step`]): not on the step's critical path. `fluid` counts the sweeps'
+    /// own wall time, so [`PhaseTimes::total`] is the wall time of the steps.
+    pub hidden: f64,
+    /// Steps taken as split steps.
+    pub overlapped_steps: u64,
 }
 
 impl PhaseTimes {
-    /// Sum of all phases.
+    /// Wall time of the steps: all phases, less the coupling time hidden beside the sweep.
     pub fn total(&self) -> f64 {
         self.fluid
             + self.interpolate_move
@@ -119,6 +135,7 @@ impl PhaseTimes {
             + self.membrane
             + self.spread
             + self.indicator
+            - self.hidden
     }
 }
 
@@ -189,6 +206,23 @@ fn couple_on_this_thread<T: Real>(
         1.0,
         integrator,
     )?;
+    times.interpolate_move += t0.elapsed().as_secs_f64();
+    let field = fluid
+        .force_field_mut()
+        .expect("force field enabled by the scene");
+    forces_and_spread(state, field, membrane, geom, ibm, repulsion, times)
+}
+
+/// Phases 3–5 (volume correction, membrane forces, spreading) after the markers moved.
+fn forces_and_spread<T: Real>(
+    state: &mut CoupledState<'_>,
+    field: &mut [Vec<T>; 3],
+    membrane: &Membrane,
+    geom: &Geometry,
+    ibm: &IbmParams,
+    repulsion: Option<&WallRepulsion>,
+    times: &mut PhaseTimes,
+) -> Result<(), CapsuleError> {
     let t1 = std::time::Instant::now();
     membrane.correct_volume(state.positions, state.workspace, true)?;
     let t2 = std::time::Instant::now();
@@ -197,9 +231,6 @@ fn couple_on_this_thread<T: Real>(
         r.add(state.forces, state.positions);
     }
     let t3 = std::time::Instant::now();
-    let field = fluid
-        .force_field_mut()
-        .expect("force field enabled by the scene");
     clear_spread(field, state.scratch);
     spread(
         field,
@@ -210,11 +241,88 @@ fn couple_on_this_thread<T: Real>(
         ibm,
     )?;
     let t4 = std::time::Instant::now();
-    times.interpolate_move += (t1 - t0).as_secs_f64();
     times.volume += (t2 - t1).as_secs_f64();
     times.membrane += (t3 - t2).as_secs_f64();
     times.spread += (t4 - t3).as_secs_f64();
     Ok(())
+}
+
+/// The coupling of one split step (`Fluid::step_overlapped`): the node velocities of the
+/// capsule's support are evaluated as soon as the planes around it are swept
+/// ([`prepare_advection`]); the markers then move, the membrane forces are computed and
+/// spread ([`advect_prepared`], [`forces_and_spread`]) while the other planes are swept.
+/// The same operations as [`couple_after_fluid_step`] on the same values, so the run is
+/// bit-identical to the plain step.
+struct SplitCoupling<'a, 'b> {
+    state: CoupledState<'b>,
+    membrane: &'a Membrane,
+    geom: &'a Geometry,
+    ibm: &'a IbmParams,
+    integrator: Integrator,
+    uniform_force: [f64; 3],
+    repulsion: Option<&'a WallRepulsion>,
+    times: PhaseTimes,
+    result: Result<(), CapsuleError>,
+}
+
+impl<T: Real> Overlap<T> for SplitCoupling<'_, '_> {
+    fn after_held(&mut self, fluid: &Fluid<T>) {
+        let t0 = std::time::Instant::now();
+        let source = FluidVelocity {
+            fluid,
+            uniform_force: self.uniform_force,
+        };
+        if let Err(e) = prepare_advection(
+            self.state.positions,
+            self.state.scratch,
+            &source,
+            self.geom,
+            self.ibm,
+        ) {
+            self.result = Err(e.into());
+        }
+        self.times.interpolate_move += t0.elapsed().as_secs_f64();
+    }
+
+    fn concurrent(&mut self, field: Option<&mut [Vec<T>; 3]>) {
+        if self.result.is_err() {
+            return;
+        }
+        let t0 = std::time::Instant::now();
+        let moved = advect_prepared(
+            self.state.positions,
+            self.state.scratch,
+            self.geom,
+            self.ibm,
+            1.0,
+            self.integrator,
+        );
+        self.times.interpolate_move += t0.elapsed().as_secs_f64();
+        self.result = match (moved, field) {
+            (Err(e), _) => Err(e.into()),
+            (Ok(_), None) => Err(CapsuleError::OutOfRange {
+                name: "force field",
+                value: 0.0,
+                allowed: "enabled (a capsule scene always has one)",
+            }),
+            (Ok(_), Some(field)) => forces_and_spread(
+                &mut self.state,
+                field,
+                self.membrane,
+                self.geom,
+                self.ibm,
+                self.repulsion,
+                &mut self.times,
+            ),
+        };
+    }
+}
+
+/// Whether capsule runs split the step to overlap the coupling with the fluid sweep
+/// (default yes; `CAPSIM_OVERLAP=0` switches it off, for comparisons). Read once.
+fn overlap_enabled() -> bool {
+    static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *ON.get_or_init(|| std::env::var("CAPSIM_OVERLAP").map_or(true, |v| v != "0"))
 }
 
 /// Largest membrane stiffness number S = (1 + 2C) u a0 / (4 R Ca h) accepted for the
@@ -806,11 +914,32 @@ impl<T: Real> CapsuleInTube<T> {
     }
 
     /// Advance one lattice step (the six phases of the module docs).
+    ///
+    /// With more than one thread, the step is split (`Fluid::step_overlapped`): the planes
+    /// around the capsule's kernel support are swept first, the node velocities there are
+    /// evaluated, and the markers move, the membrane forces are computed and spread while
+    /// the other planes are swept. Same values as the plain order, bit for bit (test
+    /// `restored_state_continues_bit_identically_across_thread_counts`); `CAPSIM_OVERLAP=0`
+    /// switches it off.
     pub fn step(&mut self) -> Result<(), CapsuleError> {
         let t0 = std::time::Instant::now();
-        self.fluid.step(self.forcing.force());
-        self.times.fluid += t0.elapsed().as_secs_f64();
-        self.forcing.advance(1.0);
+        let force = self.forcing.force();
+        // The held planes: the support of X^n (where the field is non-zero and the markers
+        // read the fluid), plus one plane on each side (a node's populations come from at
+        // most one plane away).
+        let held = (overlap_enabled()
+            && self.params.threads > 1
+            && self.params.integrator.reads_fluid_once())
+        .then(|| support_planes(self.ibm.kernel, &self.geom, &self.positions))
+        .flatten()
+        .map(|(first, count)| PlaneSpan {
+            start: (first + self.geom.nz - 1) % self.geom.nz,
+            len: count + 2,
+        });
+        if held.is_some() {
+            // The coupling of a split step runs at the new time.
+            self.forcing.advance(1.0);
+        }
         let (step, gamma_t) = (self.steps, self.gamma_t());
         let repulsion = WallRepulsion {
             axis: self.axis,
@@ -820,24 +949,60 @@ impl<T: Real> CapsuleInTube<T> {
         };
         self.previous.clear();
         self.previous.extend_from_slice(&self.positions);
-        let mut state = CoupledState {
+        let state = CoupledState {
             positions: &mut self.positions,
             forces: &mut self.forces,
             workspace: &mut self.workspace,
             scratch: &mut self.scratch,
         };
-        couple_after_fluid_step(
-            &mut state,
-            &mut self.fluid,
-            &self.membrane,
-            &self.geom,
-            &self.ibm,
-            self.params.integrator,
-            self.forcing.force(),
-            Some(&repulsion),
-            &mut self.times,
-        )
-        .map_err(|e| match e {
+        let result = if let Some(held) = held {
+            let mut work = SplitCoupling {
+                state,
+                membrane: &self.membrane,
+                geom: &self.geom,
+                ibm: &self.ibm,
+                integrator: self.params.integrator,
+                uniform_force: self.forcing.force(),
+                repulsion: Some(&repulsion),
+                times: PhaseTimes::default(),
+                result: Ok(()),
+            };
+            let t = self.fluid.step_overlapped(force, held, &mut work);
+            let w = work.times;
+            let busy = w.interpolate_move + w.volume + w.membrane + w.spread;
+            self.times.interpolate_move += w.interpolate_move;
+            self.times.volume += w.volume;
+            self.times.membrane += w.membrane;
+            self.times.spread += w.spread;
+            if t.overlapped {
+                // Critical path: held sweep, node evaluation, then the longer of the rest
+                // sweep and the coupling work (docs/performance.md, session 6).
+                self.times.fluid += t.held_s + t.rest_s;
+                let exposed = t.after_held_s + (t.concurrent_s - t.rest_s).max(0.0);
+                self.times.hidden += (busy - exposed).max(0.0);
+                self.times.overlapped_steps += 1;
+            } else {
+                self.times.fluid += t.held_s;
+            }
+            work.result
+        } else {
+            let mut state = state;
+            self.fluid.step(force);
+            self.times.fluid += t0.elapsed().as_secs_f64();
+            self.forcing.advance(1.0);
+            couple_after_fluid_step(
+                &mut state,
+                &mut self.fluid,
+                &self.membrane,
+                &self.geom,
+                &self.ibm,
+                self.params.integrator,
+                self.forcing.force(),
+                Some(&repulsion),
+                &mut self.times,
+            )
+        };
+        result.map_err(|e| match e {
             CapsuleError::Membrane(m) => CapsuleError::Diverged {
                 step,
                 gamma_t,

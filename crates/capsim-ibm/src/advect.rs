@@ -17,6 +17,7 @@
 use capsim_lattice::Geometry;
 use capsim_membrane::Vec3;
 use serde::{Deserialize, Serialize};
+use std::cell::Cell;
 
 use crate::error::IbmError;
 use crate::interpolate::{interpolate_cached, IbmParams, InterpolationReport, VelocitySource};
@@ -40,6 +41,15 @@ pub enum Integrator {
     Rk4Linear,
 }
 
+impl Integrator {
+    /// Whether one step reads the fluid only at the start positions (Euler, RK4 on the
+    /// linearized field), so that [`prepare_advection`] can evaluate everything it needs
+    /// before the markers move. [`Integrator::Rk4`] reads it at every stage.
+    pub fn reads_fluid_once(self) -> bool {
+        !matches!(self, Integrator::Rk4)
+    }
+}
+
 /// Moves every marker by one step of `dt` with `integrator`, interpolating U from `source`
 /// with the kernel and wall treatment of `params`. Returns the report of the interpolation at
 /// the start position (stage 1) with `nodes_evaluated` summed over all stages.
@@ -53,6 +63,77 @@ pub fn advect_markers<S: VelocitySource>(
     dt: f64,
     integrator: Integrator,
 ) -> Result<InterpolationReport, IbmError> {
+    check_dt(dt)?;
+    start_step(positions, scratch, geom)?;
+    Ok(integrate(
+        positions, scratch, source, geom, params, dt, integrator,
+    ))
+}
+
+/// The first half of [`advect_markers`] for an integrator that
+/// [reads the fluid once](Integrator::reads_fluid_once): evaluates the fluid velocity of every
+/// node of the markers' support into the scratch's cache. [`advect_prepared`] then moves the
+/// markers without reading the fluid, so the fluid may be changing meanwhile (the split
+/// step of the coupling, which sweeps the planes away from the capsule at the same time).
+/// Returns the number of node velocities evaluated.
+pub fn prepare_advection<S: VelocitySource>(
+    positions: &[Vec3],
+    scratch: &mut Scratch,
+    source: &S,
+    geom: &Geometry,
+    params: &IbmParams,
+) -> Result<usize, IbmError> {
+    start_step(positions, scratch, geom)?;
+    Ok(scratch.cache.prepare(source, positions, geom, params))
+}
+
+/// The second half: moves the markers (the same `positions` that [`prepare_advection`] was
+/// given) from the cache alone, with the same values as [`advect_markers`] on the fluid that
+/// was prepared. Errors if the integrator reads the fluid at every stage, or if a support node
+/// is missing from the cache (the positions changed in between).
+pub fn advect_prepared(
+    positions: &mut [Vec3],
+    scratch: &mut Scratch,
+    geom: &Geometry,
+    params: &IbmParams,
+    dt: f64,
+    integrator: Integrator,
+) -> Result<InterpolationReport, IbmError> {
+    check_dt(dt)?;
+    if !integrator.reads_fluid_once() {
+        return Err(IbmError::NotPrepared {
+            what: "the rk4 integrator reads the fluid at every stage; use euler or rk4-linear, \
+                   or advect_markers",
+        });
+    }
+    check_positions(positions)?;
+    let source = CachedOnly {
+        asked: Cell::new(false),
+    };
+    let report = integrate(positions, scratch, &source, geom, params, dt, integrator);
+    if source.asked.get() {
+        return Err(IbmError::NotPrepared {
+            what: "a support node was not in the prepared cache: the positions changed \
+                   between prepare_advection and advect_prepared",
+        });
+    }
+    Ok(report)
+}
+
+/// A source for a cache that holds every node asked for: it is never read; if it is, it
+/// remembers that (and returns zero velocities, which the caller then discards).
+struct CachedOnly {
+    asked: Cell<bool>,
+}
+
+impl VelocitySource for CachedOnly {
+    fn velocity(&self, _: usize) -> [f64; 3] {
+        self.asked.set(true);
+        [0.0; 3]
+    }
+}
+
+fn check_dt(dt: f64) -> Result<(), IbmError> {
     if !(dt.is_finite() && dt > 0.0) {
         return Err(IbmError::OutOfRange {
             name: "dt",
@@ -60,10 +141,29 @@ pub fn advect_markers<S: VelocitySource>(
             range: "(0, inf) lattice time steps",
         });
     }
+    Ok(())
+}
+
+/// Checks, buffers for this marker count, and a new cache generation (the fluid moved on).
+fn start_step(positions: &[Vec3], scratch: &mut Scratch, geom: &Geometry) -> Result<(), IbmError> {
     scratch.check(geom)?;
     check_positions(positions)?;
     scratch.ensure_markers(positions.len());
     scratch.new_generation();
+    Ok(())
+}
+
+/// One step of `integrator` from the cache of this generation, reading `source` for the
+/// nodes not yet in it.
+fn integrate<S: VelocitySource>(
+    positions: &mut [Vec3],
+    scratch: &mut Scratch,
+    source: &S,
+    geom: &Geometry,
+    params: &IbmParams,
+    dt: f64,
+    integrator: Integrator,
+) -> InterpolationReport {
     let mut stages = std::mem::take(&mut scratch.stages);
     let mut probe = std::mem::take(&mut scratch.probe);
     let report = match integrator {
@@ -113,5 +213,5 @@ pub fn advect_markers<S: VelocitySource>(
     };
     scratch.stages = stages;
     scratch.probe = probe;
-    Ok(report)
+    report
 }

@@ -625,7 +625,7 @@ impl NodeCache {
 
     /// Mark the support of `positions` (rebuilding the box if a support node falls outside
     /// it) and evaluate the marked nodes not yet cached. Returns the velocities evaluated.
-    fn prepare<S: VelocitySource>(
+    pub(crate) fn prepare<S: VelocitySource>(
         &mut self,
         source: &S,
         positions: &[Vec3],

@@ -45,4 +45,10 @@ pub enum IbmError {
         /// Box nodes of the geometry passed in.
         got: usize,
     },
+    /// A step from a prepared cache that cannot run from it.
+    #[error("cannot move the markers from the prepared cache: {what}")]
+    NotPrepared {
+        /// Why.
+        what: &'static str,
+    },
 }

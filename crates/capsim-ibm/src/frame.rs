@@ -37,6 +37,25 @@ pub(crate) fn first(kernel: Kernel, p: Vec3) -> [i64; 3] {
     [p.x, p.y, p.z].map(|c| (c - h).floor() as i64 + 1)
 }
 
+/// The z-planes that the kernel support of `positions` touches: `(first, count)`, the first
+/// plane wrapped into `0..nz`. `None` without markers or when the support spans the whole
+/// period. Interpolation reads and spreading writes the fluid only in these planes.
+pub fn support_planes(
+    kernel: Kernel,
+    geom: &Geometry,
+    positions: &[Vec3],
+) -> Option<(usize, usize)> {
+    let (mut lo, mut hi) = (i64::MAX, i64::MIN);
+    for &p in positions {
+        let z = first(kernel, p)[2];
+        lo = lo.min(z);
+        hi = hi.max(z);
+    }
+    let n = geom.nz as i64;
+    let count = hi.checked_sub(lo)? + kernel.support() as i64;
+    (count < n).then(|| (lo.rem_euclid(n) as usize, count as usize))
+}
+
 /// Origin and extent of a box of lattice nodes.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub(crate) struct Frame {

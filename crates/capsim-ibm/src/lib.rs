@@ -58,8 +58,9 @@ pub mod spread;
 pub mod stencil;
 pub mod wall;
 
-pub use advect::{advect_markers, Integrator};
+pub use advect::{advect_markers, advect_prepared, prepare_advection, Integrator};
 pub use error::IbmError;
+pub use frame::support_planes;
 pub use interpolate::{
     interpolate, interpolate_with_gradient, FieldVelocity, FluidVelocity, IbmParams,
     InterpolationReport, NodeRun, SyncVelocity, VelocitySource, WallTreatment,

@@ -121,15 +121,23 @@ pub struct Fluid<T: Real> {
     f: Vec<T>,
     /// false: natural layout (next step is even); true: after an even step.
     odd: bool,
-    /// [0]: applied after an odd step; [1]: after an even step. Each table is ordered as
-    /// the local links of every row chunk (by node) followed by the deferred links.
+    /// [0]: applied after an odd step; [1]: after an even step. Both tables are in node
+    /// order (the links of a node in direction order), so the links of a range of planes
+    /// are one contiguous range of a table.
     wall_tables: [Vec<WallEntry<T>>; 2],
-    /// Per row chunk: its local links in the tables (same for both parities).
-    local_links: Vec<Range<usize>>,
-    /// Node-aligned chunks of the deferred links.
-    deferred_links: Vec<Range<usize>>,
+    /// Per plane z: index of its first row in `geom.rows` (nz + 1 entries).
+    plane_rows: Vec<usize>,
+    /// Per plane z: index of its first link in the wall tables (nz + 1 entries).
+    plane_links: Vec<usize>,
     /// Lag (in natural index) after which a link's inputs are all written: nx·ny + nx + 1.
     link_lag: usize,
+    /// Plane ranges of the chunks of a plain step.
+    chunks: Vec<Range<usize>>,
+    /// The deferred planes of a plain step (first and last plane of every chunk).
+    deferred: Vec<usize>,
+    /// Work lists of a split step, rebuilt in place each split step (capacity reserved at
+    /// construction, so no allocation in the time-step loop).
+    split: SplitPlan,
     config: FluidConfig,
     omega_plus: T,
     omega_minus: T,
@@ -138,7 +146,6 @@ pub struct Fluid<T: Real> {
     force_field: Option<[Vec<T>; 3]>,
     /// The instance's own worker pool; `None` with one thread (nothing is ever spawned).
     pool: Option<Arc<rayon::ThreadPool>>,
-    row_chunks: Vec<Range<usize>>,
     simd: SimdLevel,
     steps: u64,
     timing: Option<StepTimings>,
@@ -159,9 +166,6 @@ pub struct FluidState<T: Real> {
     #[serde(bound = "")]
     pub force_field: Option<[Vec<T>; 3]>,
 }
-
-/// A sweep over rows that reports each finished row (see `kernel::sweep_rows`).
-type RowSweep<'a> = dyn Fn(&[RowSpan], &mut dyn FnMut(usize)) + Sync + 'a;
 
 /// Accumulated wall time of the phases of the fluid step.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
@@ -227,8 +231,7 @@ impl<T: Real> Fluid<T> {
             ny: geom.ny,
             nz: geom.nz,
         };
-        let row_chunks = balanced_chunks(&geom.rows, config.threads);
-        let (order, local_links, deferred_links) = order_links(&geom, &row_chunks, config.threads);
+        let order: Vec<usize> = (0..geom.links.len()).collect();
         let wall_tables = build_wall_tables(
             &geom,
             config.wall,
@@ -236,6 +239,18 @@ impl<T: Real> Fluid<T> {
             config.tau - 0.5,
             &order,
         );
+        let (plane_rows, plane_links) = plane_index(&geom);
+        // One thread: one chunk (two deferred planes); more: two chunks per thread, enough
+        // for balance with few chunk edges (their links are deferred).
+        let parts = if config.threads == 1 {
+            1
+        } else {
+            2 * config.threads
+        };
+        let mut chunks = Vec::new();
+        split_planes(0..geom.nz, parts, &mut chunks);
+        let deferred = chunk_edges(&chunks);
+        let split = SplitPlan::with_capacity(config.threads);
         let link_lag = geom.nx * geom.ny + geom.nx + 1;
         // Padded by one chunk: the sweep's tail loads may read past the last row.
         let f = vec![T::ZERO; slot * Q + crate::kernel::LANES];
@@ -252,9 +267,11 @@ impl<T: Real> Fluid<T> {
             relax_field: None,
             force_field: None,
             pool,
-            row_chunks,
-            local_links,
-            deferred_links,
+            plane_rows,
+            plane_links,
+            chunks,
+            deferred,
+            split,
             link_lag,
             simd: SimdLevel::detect(),
             steps: 0,
@@ -355,11 +372,24 @@ impl<T: Real> Fluid<T> {
         // The populations are written through this pointer only (taken from &mut self).
         let ptr = SyncPtr(self.f.as_mut_ptr());
         let this = &*self;
-        let mut split = [0.0f64; 2];
-        match &self.pool {
-            None => split = this.step_inner(ptr, body_force, t0.is_some()),
-            Some(pool) => pool.install(|| split = this.step_inner(ptr, body_force, t0.is_some())),
-        }
+        let timed = t0.is_some();
+        let run = || {
+            let ctx = this.step_ctx(ptr, body_force, this.odd);
+            let a = timed.then(std::time::Instant::now);
+            ctx.sweep(&this.chunks);
+            let b = timed.then(std::time::Instant::now);
+            ctx.deferred(&this.deferred);
+            match (a, b) {
+                (Some(a), Some(b)) => {
+                    [b.duration_since(a).as_secs_f64(), b.elapsed().as_secs_f64()]
+                }
+                _ => [0.0; 2],
+            }
+        };
+        let split = match &self.pool {
+            None => run(),
+            Some(pool) => pool.install(run),
+        };
         if let (Some(t), Some(acc)) = (t0, self.timing.as_mut()) {
             acc.sweep_s += split[0];
             acc.walls_s += split[1];
@@ -368,6 +398,112 @@ impl<T: Real> Fluid<T> {
         }
         self.odd = !self.odd;
         self.steps += 1;
+    }
+
+    /// One time step split in two, with work in between and beside (the immersed
+    /// boundary's coupling overlapped with the fluid sweep).
+    ///
+    /// 1. The planes of `held` are swept, with their wall links whose inputs all lie in
+    ///    `held`. The moments (density, velocity) of every node of the planes
+    ///    `held.start + 1 ..= held.start + held.len − 2` are now those of the new time:
+    ///    a node's populations arrive from its neighbours at most one plane away (AA pattern,
+    ///    module `kernel`) and its wall links read at most one plane away.
+    /// 2. [`Overlap::after_held`] runs with the fluid at the new time (parity and step count
+    ///    already advanced); it may read those nodes and the force field, nothing else.
+    /// 3. [`Overlap::concurrent`] runs beside the sweep of all other planes (and the
+    ///    remaining wall links), with the force field handed to it: that sweep runs the
+    ///    uniform-force kernel and never reads the field, so the field must be zero outside
+    ///    the interior of `held` (the caller's contract: an immersed boundary spreads only
+    ///    inside its support, and `held` covers the support plus one plane).
+    ///
+    /// Each population location is read and written by one node per step whatever the
+    /// order of the nodes (AA pattern), every node takes the operations of [`Fluid::step`]
+    /// and every node's wall links are applied together in the same order, so the result is
+    /// the one of `step` bit for bit (up to the sign of zero forces outside `held`). Falls
+    /// back to `step` followed by the two calls when there is no pool (one thread) or when
+    /// `held` leaves fewer than two planes on either side of the split (then nothing
+    /// overlaps). Allocation-free.
+    pub fn step_overlapped(
+        &mut self,
+        body_force: [f64; 3],
+        held: PlaneSpan,
+        work: &mut dyn Overlap<T>,
+    ) -> OverlapTimes {
+        let t0 = std::time::Instant::now();
+        let nz = self.geom.nz;
+        let fits = self.pool.is_some() && held.start < nz && held.len >= 2 && held.len + 2 <= nz;
+        if !fits {
+            self.step(body_force);
+            let t1 = std::time::Instant::now();
+            work.after_held(self);
+            let t2 = std::time::Instant::now();
+            work.concurrent(self.force_field.as_mut());
+            let t3 = std::time::Instant::now();
+            return OverlapTimes {
+                held_s: (t1 - t0).as_secs_f64(),
+                after_held_s: (t2 - t1).as_secs_f64(),
+                concurrent_s: (t3 - t2).as_secs_f64(),
+                rest_s: 0.0,
+                work_s: (t3 - t2).as_secs_f64(),
+                overlapped: false,
+            };
+        }
+        let threads = self.config.threads;
+        self.split.plan(held, nz, threads);
+        let pool = self.pool.clone().expect("checked above");
+        let odd = self.odd;
+        let times = pool.install(|| {
+            // Phase 1: the held planes, with the force field.
+            let ptr = SyncPtr(self.f.as_mut_ptr());
+            {
+                let ctx = self.step_ctx(ptr, body_force, odd);
+                ctx.sweep(&self.split.held);
+                ctx.deferred(&self.split.deferred_held);
+            }
+            let t1 = std::time::Instant::now();
+            // Phase 2: the fluid is at the new time inside the held planes.
+            self.odd = !odd;
+            self.steps += 1;
+            work.after_held(self);
+            let t2 = std::time::Instant::now();
+            // Phase 3: the other planes beside the work. The field is moved out (no copy),
+            // so the sweep's context sees none and takes the uniform-force kernels.
+            let mut field = self.force_field.take();
+            let ptr = SyncPtr(self.f.as_mut_ptr());
+            let (work_s, rest_s) = {
+                let ctx = self.step_ctx(ptr, body_force, odd);
+                let split = &self.split;
+                rayon::join(
+                    || {
+                        let t = std::time::Instant::now();
+                        work.concurrent(field.as_mut());
+                        t.elapsed().as_secs_f64()
+                    },
+                    || {
+                        let t = std::time::Instant::now();
+                        ctx.sweep(&split.rest);
+                        ctx.deferred(&split.deferred_rest);
+                        t.elapsed().as_secs_f64()
+                    },
+                )
+            };
+            self.force_field = field;
+            let t3 = std::time::Instant::now();
+            OverlapTimes {
+                held_s: (t1 - t0).as_secs_f64(),
+                after_held_s: (t2 - t1).as_secs_f64(),
+                concurrent_s: (t3 - t2).as_secs_f64(),
+                rest_s,
+                work_s,
+                overlapped: true,
+            }
+        });
+        if let Some(acc) = self.timing.as_mut() {
+            acc.sweep_s += times.held_s + times.rest_s;
+            acc.total_s += t0.elapsed().as_secs_f64();
+            acc.steps += 1;
+        }
+        times
     }
 
     /// Switch on step timing (two clock reads per phase and step).
@@ -380,99 +516,37 @@ impl<T: Real> Fluid<T> {
         self.timing
     }
 
-    /// Sweep + wall pass; returns their wall times when `timed`.
-    fn step_inner(&self, ptr: SyncPtr<T>, body_force: [f64; 3], timed: bool) -> [f64; 2] {
-        let t0 = timed.then(std::time::Instant::now);
-        let uniform = body_force.map(T::from_f64);
-        let dims = self.dims;
-        let odd = self.odd;
-        let simd = self.simd;
-        let rows = &self.geom.rows;
-        let chunks = &self.row_chunks;
-        let relax_u = UniformRelax {
-            omega_plus: self.omega_plus,
-            omega_minus: self.omega_minus,
-        };
-        let table = &self.wall_tables[if odd { 0 } else { 1 }];
-        let conserve = self.config.conserve_mass;
-        let c_dot_force: [T; Q] = std::array::from_fn(|i| {
-            T::from_f64((0..3).map(|a| C[i][a] as f64 * body_force[a]).sum())
-        });
-        let field = self
-            .force_field
-            .as_ref()
-            .map(|ff| [&ff[0][..], &ff[1][..], &ff[2][..]]);
-        let walls = |entries: &[WallEntry<T>]| unsafe {
-            if conserve {
-                wall_pass::<T, true>(ptr, entries, &c_dot_force, field)
-            } else {
-                wall_pass::<T, false>(ptr, entries, &c_dot_force, field)
-            }
-        };
-        let lag = self.link_lag;
-        let local = &self.local_links;
-        // One thread: plain loops on the calling thread (rayon's global pool is never used).
-        let serial = self.config.threads == 1;
-        // Sweep each row chunk and apply its local wall links one plane behind the front.
-        let sweep = |fs: &RowSweep| {
-            for_each_index(serial, chunks.len(), |c| {
-                let links = &table[local[c].clone()];
-                let mut next = 0;
-                let mut on_row = |done: usize| {
-                    let mut end = next;
-                    while end < links.len() && links[end].node as usize + lag <= done {
-                        end += 1;
-                    }
-                    if end > next {
-                        walls(&links[next..end]);
-                        next = end;
-                    }
-                };
-                fs(&rows[chunks[c].clone()], &mut on_row);
-                walls(&links[next..]);
-            });
-        };
-        // Four monomorphized variants: a scene pays only for the fields it has.
-        match (&self.force_field, &self.relax_field) {
-            (None, None) => {
-                let fs = UniformForce(uniform);
-                sweep(&|rs, cb| unsafe { sweep_rows(simd, ptr, dims, rs, odd, &fs, &relax_u, cb) })
-            }
-            (Some(ff), None) => {
-                let fs = FieldForce {
-                    uniform,
-                    field: [&ff[0], &ff[1], &ff[2]],
-                };
-                sweep(&|rs, cb| unsafe { sweep_rows(simd, ptr, dims, rs, odd, &fs, &relax_u, cb) })
-            }
-            (None, Some(rf)) => {
-                let fs = UniformForce(uniform);
-                let rl = FieldRelax {
-                    omega_plus: rf,
-                    magic: self.magic,
-                };
-                sweep(&|rs, cb| unsafe { sweep_rows(simd, ptr, dims, rs, odd, &fs, &rl, cb) })
-            }
-            (Some(ff), Some(rf)) => {
-                let fs = FieldForce {
-                    uniform,
-                    field: [&ff[0], &ff[1], &ff[2]],
-                };
-                let rl = FieldRelax {
-                    omega_plus: rf,
-                    magic: self.magic,
-                };
-                sweep(&|rs, cb| unsafe { sweep_rows(simd, ptr, dims, rs, odd, &fs, &rl, cb) })
-            }
-        }
-        let t1 = timed.then(std::time::Instant::now);
-        let deferred = &self.deferred_links;
-        for_each_index(serial, deferred.len(), |k| {
-            walls(&table[deferred[k].clone()])
-        });
-        match (t0, t1) {
-            (Some(a), Some(b)) => [b.duration_since(a).as_secs_f64(), b.elapsed().as_secs_f64()],
-            _ => [0.0; 2],
+    /// The context of a sweep of parity `odd` (true: an odd step), with the fields this fluid
+    /// has now.
+    fn step_ctx(&self, ptr: SyncPtr<T>, body_force: [f64; 3], odd: bool) -> StepCtx<'_, T> {
+        StepCtx {
+            ptr,
+            dims: self.dims,
+            odd,
+            simd: self.simd,
+            rows: &self.geom.rows,
+            plane_rows: &self.plane_rows,
+            plane_links: &self.plane_links,
+            table: &self.wall_tables[if odd { 0 } else { 1 }],
+            conserve: self.config.conserve_mass,
+            c_dot_force: std::array::from_fn(|i| {
+                T::from_f64((0..3).map(|a| C[i][a] as f64 * body_force[a]).sum())
+            }),
+            uniform: body_force.map(T::from_f64),
+            field: self
+                .force_field
+                .as_ref()
+                .map(|ff| [&ff[0][..], &ff[1][..], &ff[2][..]]),
+            relax: self.relax_field.as_deref(),
+            relax_u: UniformRelax {
+                omega_plus: self.omega_plus,
+                omega_minus: self.omega_minus,
+            },
+            magic: self.magic,
+            lag: self.link_lag,
+            // One thread: plain loops on the calling thread (rayon's global pool is never
+            // used).
+            serial: self.config.threads == 1,
         }
     }
 
@@ -861,112 +935,402 @@ fn cli_coefficients(
     (1.0, k0, -k0, cd, cf, cg)
 }
 
-/// Split rows into contiguous chunks with about equal fluid-node counts.
-fn balanced_chunks(rows: &[RowSpan], threads: usize) -> Vec<Range<usize>> {
-    let total: usize = rows.iter().map(|r| r.x1 - r.x0).sum();
-    // Two chunks per thread: enough for balance, few chunk borders (links at a border
-    // are deferred to the second wall pass).
-    let parts = (2 * threads).min(rows.len().max(1));
-    let target = total.div_ceil(parts).max(1);
-    let mut out = Vec::with_capacity(parts);
-    let (mut start, mut acc) = (0, 0);
-    for (k, r) in rows.iter().enumerate() {
-        acc += r.x1 - r.x0;
-        if acc >= target {
-            out.push(start..k + 1);
-            start = k + 1;
-            acc = 0;
-        }
-    }
-    if start < rows.len() {
-        out.push(start..rows.len());
-    }
-    out
+/// A cyclic range of z-planes: `start, start + 1, …, start + len − 1`, each mod nz.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PlaneSpan {
+    /// First plane, `0 ≤ start < nz`.
+    pub start: usize,
+    /// Number of planes.
+    pub len: usize,
 }
 
-/// Order the links for the fused wall pass: for every row chunk the links whose node and
-/// neighbour m + c_i both lie in the chunk's rows (by node), then all others (deferred),
-/// split into node-aligned chunks. Returns (order, local ranges, deferred ranges).
-#[allow(clippy::type_complexity)]
-fn order_links(
-    geom: &Geometry,
-    row_chunks: &[Range<usize>],
-    threads: usize,
-) -> (Vec<usize>, Vec<Range<usize>>, Vec<Range<usize>>) {
-    let index = |r: &RowSpan| geom.index(r.x0, r.y, r.z);
-    // Natural-index span [lo, hi) of each chunk: from its first row's start to the start
-    // of the next chunk's first row (the end of the box for the last one).
-    let spans: Vec<(usize, usize)> = row_chunks
-        .iter()
-        .enumerate()
-        .map(|(c, r)| {
-            let lo = if c == 0 {
-                0
+/// Work that a split step ([`Fluid::step_overlapped`]) runs after its first sweep and beside
+/// its second.
+pub trait Overlap<T: Real>: Send {
+    /// Runs when the held planes are at the new time (which nodes may be read:
+    /// [`Fluid::step_overlapped`]).
+    fn after_held(&mut self, fluid: &Fluid<T>);
+    /// Runs beside the sweep of the other planes, with the per-node force field (if enabled),
+    /// which that sweep does not read.
+    fn concurrent(&mut self, force_field: Option<&mut [Vec<T>; 3]>);
+}
+
+/// Wall times of one [`Fluid::step_overlapped`], seconds.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct OverlapTimes {
+    /// The held planes and their wall links (the whole plain step when not overlapped).
+    pub held_s: f64,
+    /// [`Overlap::after_held`].
+    pub after_held_s: f64,
+    /// The concurrent phase: the longer of the two sides, plus the hand-offs.
+    pub concurrent_s: f64,
+    /// The sweep of the other planes and the remaining wall links (inside the concurrent
+    /// phase; 0 when not overlapped).
+    pub rest_s: f64,
+    /// [`Overlap::concurrent`] (inside the concurrent phase when overlapped).
+    pub work_s: f64,
+    /// Whether the step was split (false: the fallback of `step_overlapped`).
+    pub overlapped: bool,
+}
+
+/// The chunks and deferred planes of one split step.
+#[derive(Debug, Default)]
+struct SplitPlan {
+    /// Chunks (plane ranges) of the held planes.
+    held: Vec<Range<usize>>,
+    /// Chunks of the other planes.
+    rest: Vec<Range<usize>>,
+    /// Chunk-edge planes whose links read only held planes (applied after the held sweep).
+    deferred_held: Vec<usize>,
+    /// All other chunk-edge planes (applied after the rest sweep).
+    deferred_rest: Vec<usize>,
+}
+
+impl SplitPlan {
+    /// Empty lists with room for any plan of `threads` threads (no allocation later).
+    fn with_capacity(threads: usize) -> Self {
+        let n = 16 * threads + 8;
+        Self {
+            held: Vec::with_capacity(n),
+            rest: Vec::with_capacity(n),
+            deferred_held: Vec::with_capacity(2 * n),
+            deferred_rest: Vec::with_capacity(2 * n),
+        }
+    }
+
+    /// The plan for `held` (2 ≤ len ≤ nz − 2): the held planes in `threads` chunks, the
+    /// others in `4·threads` (one thread is busy with the concurrent work for part of the
+    /// phase; smaller chunks let the other steal the tail), split at the periodic seam.
+    fn plan(&mut self, held: PlaneSpan, nz: usize, threads: usize) {
+        self.held.clear();
+        self.rest.clear();
+        self.deferred_held.clear();
+        self.deferred_rest.clear();
+        let pieces = |start: usize, len: usize| -> [Range<usize>; 2] {
+            if start + len <= nz {
+                [start..start + len, 0..0]
             } else {
-                index(&geom.rows[r.start])
-            };
-            let hi = row_chunks
-                .get(c + 1)
-                .map_or(geom.box_nodes(), |n| index(&geom.rows[n.start]));
-            (lo, hi)
-        })
-        .collect();
-    let chunk_of = |n: usize| spans.partition_point(|&(_, hi)| hi <= n);
-    let mut local: Vec<Vec<usize>> = vec![Vec::new(); row_chunks.len()];
-    let mut deferred = Vec::new();
-    // A node's links are all local or all deferred: the mass-conserving wall pass adds each
-    // link's loss to the node's rest population, and the same order of additions whatever
-    // the chunking keeps a run bit-identical across thread counts (restarts included).
-    let needs_defer = |l: &crate::geometry::WallLink| {
-        let next = geom.neighbor(l.node, l.dir, 1);
-        l.next_is_fluid && chunk_of(next) != chunk_of(l.node)
-    };
-    let links = &geom.links;
-    let mut k = 0;
-    while k < links.len() {
-        let node = links[k].node;
-        let mut end = k;
-        while end < links.len() && links[end].node == node {
-            end += 1;
+                [start..nz, 0..start + len - nz]
+            }
+        };
+        let total = |p: &[Range<usize>; 2]| p[0].len() + p[1].len();
+        let hp = pieces(held.start, held.len);
+        let rp = pieces((held.start + held.len) % nz, nz - held.len);
+        let (ht, rt) = (total(&hp), total(&rp));
+        for p in hp.iter().filter(|p| !p.is_empty()) {
+            split_planes(p.clone(), (threads * p.len()).div_ceil(ht), &mut self.held);
         }
-        if links[k..end].iter().any(needs_defer) {
-            deferred.extend(k..end);
-        } else {
-            local[chunk_of(node)].extend(k..end);
+        for p in rp.iter().filter(|p| !p.is_empty()) {
+            split_planes(
+                p.clone(),
+                (4 * threads * p.len()).div_ceil(rt),
+                &mut self.rest,
+            );
         }
-        k = end;
+        let in_held = |z: usize| (z + nz - held.start) % nz < held.len;
+        for c in &self.held {
+            for z in edges(c) {
+                if in_held((z + nz - 1) % nz) && in_held((z + 1) % nz) {
+                    self.deferred_held.push(z);
+                } else {
+                    self.deferred_rest.push(z);
+                }
+            }
+        }
+        for c in &self.rest {
+            self.deferred_rest.extend(edges(c));
+        }
     }
-    let mut order = Vec::with_capacity(geom.links.len());
-    let mut ranges = Vec::with_capacity(local.len());
-    for v in &local {
-        let s = order.len();
-        order.extend_from_slice(v);
-        ranges.push(s..order.len());
-    }
-    let base = order.len();
-    let deferred_links: Vec<crate::geometry::WallLink> =
-        deferred.iter().map(|&k| geom.links[k]).collect();
-    order.extend_from_slice(&deferred);
-    let deferred_ranges = node_aligned_chunks(&deferred_links, 4 * threads)
-        .into_iter()
-        .map(|r| base + r.start..base + r.end)
-        .collect();
-    (order, ranges, deferred_ranges)
 }
 
-/// Split the links (ordered by node) into about `parts` chunks that never split the
-/// links of one node (the mass-conserving wall pass updates that node's rest population).
-fn node_aligned_chunks(links: &[crate::geometry::WallLink], parts: usize) -> Vec<Range<usize>> {
-    let size = links.len().div_ceil(parts.max(1)).max(1);
-    let mut out = Vec::new();
-    let mut start = 0;
-    while start < links.len() {
-        let mut end = (start + size).min(links.len());
-        while end < links.len() && links[end].node == links[end - 1].node {
-            end += 1;
-        }
+/// The edge planes of a chunk (first and last; one plane if the chunk has one).
+fn edges(c: &Range<usize>) -> impl Iterator<Item = usize> {
+    let last = c.end - 1;
+    std::iter::once(c.start).chain((last != c.start).then_some(last))
+}
+
+/// The edge planes of every chunk, in order.
+fn chunk_edges(chunks: &[Range<usize>]) -> Vec<usize> {
+    chunks.iter().flat_map(edges).collect()
+}
+
+/// Appends `planes` split into at most `parts` chunks of about equal length, each of at least
+/// two planes where `planes` has two (a chunk's edge planes are deferred, its interior fused).
+fn split_planes(planes: Range<usize>, parts: usize, out: &mut Vec<Range<usize>>) {
+    let len = planes.len();
+    if len == 0 {
+        return;
+    }
+    let parts = parts.clamp(1, (len / 2).max(1));
+    let mut start = planes.start;
+    for k in 0..parts {
+        let end = planes.start + len * (k + 1) / parts;
         out.push(start..end);
         start = end;
     }
-    out
+}
+
+/// Per plane z, the first row and the first wall link of the plane (nz + 1 entries each;
+/// rows are in plane order, links in node order).
+fn plane_index(geom: &Geometry) -> (Vec<usize>, Vec<usize>) {
+    let plane = geom.nx * geom.ny;
+    let rows = (0..=geom.nz)
+        .map(|z| geom.rows.partition_point(|r| r.z < z))
+        .collect();
+    let links = (0..=geom.nz)
+        .map(|z| geom.links.partition_point(|l| l.node < z * plane))
+        .collect();
+    (rows, links)
+}
+
+/// Everything one sweep of one step needs, shared by the threads of the sweep.
+struct StepCtx<'a, T: Real> {
+    ptr: SyncPtr<T>,
+    dims: BoxDims,
+    odd: bool,
+    simd: SimdLevel,
+    rows: &'a [RowSpan],
+    plane_rows: &'a [usize],
+    plane_links: &'a [usize],
+    table: &'a [WallEntry<T>],
+    conserve: bool,
+    c_dot_force: [T; Q],
+    uniform: [T; 3],
+    field: Option<[&'a [T]; 3]>,
+    relax: Option<&'a [T]>,
+    relax_u: UniformRelax<T>,
+    magic: T,
+    lag: usize,
+    serial: bool,
+}
+
+impl<T: Real> StepCtx<'_, T> {
+    /// Apply wall entries (with the force field if this context has one).
+    fn walls(&self, entries: &[WallEntry<T>]) {
+        // SAFETY: the table's indices lie inside F; see `kernel::wall_pass`.
+        unsafe {
+            if self.conserve {
+                wall_pass::<T, true>(self.ptr, entries, &self.c_dot_force, self.field)
+            } else {
+                wall_pass::<T, false>(self.ptr, entries, &self.c_dot_force, self.field)
+            }
+        }
+    }
+
+    /// Sweep the chunk of planes `planes` and apply the links of its interior planes one
+    /// plane plus one row behind the sweep front, while their inputs are in cache (the
+    /// links of its edge planes read the neighbouring chunks: they are deferred).
+    fn sweep_chunk(&self, planes: Range<usize>) {
+        let rows = &self.rows[self.plane_rows[planes.start]..self.plane_rows[planes.end]];
+        let links = if planes.len() >= 3 {
+            &self.table[self.plane_links[planes.start + 1]..self.plane_links[planes.end - 1]]
+        } else {
+            &[]
+        };
+        let lag = self.lag;
+        let mut next = 0;
+        let mut on_row = |done: usize| {
+            let mut end = next;
+            while end < links.len() && links[end].node as usize + lag <= done {
+                end += 1;
+            }
+            if end > next {
+                self.walls(&links[next..end]);
+                next = end;
+            }
+        };
+        let (simd, ptr, dims, odd) = (self.simd, self.ptr, self.dims, self.odd);
+        // Four monomorphized variants: a scene pays only for the fields it has.
+        // SAFETY: rows of this box, concurrent calls belong to one step (module `kernel`).
+        unsafe {
+            match (self.field, self.relax) {
+                (None, None) => {
+                    let fs = UniformForce(self.uniform);
+                    sweep_rows(simd, ptr, dims, rows, odd, &fs, &self.relax_u, &mut on_row)
+                }
+                (Some(field), None) => {
+                    let fs = FieldForce {
+                        uniform: self.uniform,
+                        field,
+                    };
+                    sweep_rows(simd, ptr, dims, rows, odd, &fs, &self.relax_u, &mut on_row)
+                }
+                (None, Some(rf)) => {
+                    let fs = UniformForce(self.uniform);
+                    let rl = FieldRelax {
+                        omega_plus: rf,
+                        magic: self.magic,
+                    };
+                    sweep_rows(simd, ptr, dims, rows, odd, &fs, &rl, &mut on_row)
+                }
+                (Some(field), Some(rf)) => {
+                    let fs = FieldForce {
+                        uniform: self.uniform,
+                        field,
+                    };
+                    let rl = FieldRelax {
+                        omega_plus: rf,
+                        magic: self.magic,
+                    };
+                    sweep_rows(simd, ptr, dims, rows, odd, &fs, &rl, &mut on_row)
+                }
+            }
+        }
+        self.walls(&links[next..]);
+    }
+
+    /// Sweep the chunks (in parallel on the current pool unless serial).
+    fn sweep(&self, chunks: &[Range<usize>]) {
+        for_each_index(self.serial, chunks.len(), |c| {
+            self.sweep_chunk(chunks[c].clone())
+        });
+    }
+
+    /// Apply the links of the planes `planes` (one plane per task).
+    fn deferred(&self, planes: &[usize]) {
+        for_each_index(self.serial, planes.len(), |k| {
+            let z = planes[k];
+            self.walls(&self.table[self.plane_links[z]..self.plane_links[z + 1]]);
+        });
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A force field that is non-zero only in the planes where `inside(z)` (a capsule's
+    /// support).
+    fn local_force<T: Real>(fluid: &mut Fluid<T>, inside: impl Fn(usize) -> bool) {
+        let g = fluid.geometry().clone();
+        let ff = fluid.enable_force_field();
+        for n in 0..g.box_nodes() {
+            let [x, y, z] = g.coords(n);
+            if g.fluid[n] && inside(z) {
+                let s = ((x * 7 + y * 3 + z) % 11) as f64 - 5.0;
+                ff[0][n] = T::from_f64(1e-5 * s);
+                ff[1][n] = T::from_f64(-2e-5 * s);
+                ff[2][n] = T::from_f64(3e-5 + 1e-6 * s);
+            }
+        }
+    }
+
+    /// What the overlapped work saw: the velocities of the held interior after the first
+    /// sweep, and whether it got the field.
+    struct Probe {
+        nodes: Vec<usize>,
+        seen: Vec<[f64; 3]>,
+        got_field: bool,
+    }
+
+    impl<T: Real> Overlap<T> for Probe {
+        fn after_held(&mut self, fluid: &Fluid<T>) {
+            self.seen.clear();
+            for &n in &self.nodes {
+                let f = fluid.total_force(n, [0.0, 0.0, 1e-5]);
+                self.seen.push(fluid.density_velocity(n, f).1);
+            }
+        }
+        fn concurrent(&mut self, field: Option<&mut [Vec<T>; 3]>) {
+            self.got_field = field.is_some();
+        }
+    }
+
+    fn compare<T: Real>(threads: usize, wall: WallRule, spans: &[(usize, usize)]) {
+        let nz = 24;
+        let geom = Geometry::tube(5.3, [0.31, 0.62], nz).unwrap();
+        let config = FluidConfig {
+            tau: 0.9,
+            wall,
+            threads,
+            ..FluidConfig::default()
+        };
+        let body = [0.0, 0.0, 1e-5];
+        for &(start, len) in spans {
+            let mut plain = Fluid::<T>::new(geom.clone(), config).unwrap();
+            let mut split = Fluid::<T>::new(geom.clone(), config).unwrap();
+            // The force lives in the interior of the held span (its first and last plane
+            // excluded), as the contract asks.
+            let inside = |z: usize| (1..len.saturating_sub(1)).contains(&((z + nz - start) % nz));
+            for f in [&mut plain, &mut split] {
+                f.set_equilibrium(|x, y, _| [1e-3 * (x as f64 - 5.0), 0.0, 1e-3 * y as f64]);
+                local_force(f, inside);
+            }
+            let interior: Vec<usize> = (0..geom.box_nodes())
+                .filter(|&n| geom.fluid[n] && inside(geom.coords(n)[2]))
+                .collect();
+            let mut probe = Probe {
+                nodes: interior.clone(),
+                seen: Vec::new(),
+                got_field: false,
+            };
+            // Both parities, twice.
+            for step in 0..4 {
+                plain.step(body);
+                let times = split.step_overlapped(body, PlaneSpan { start, len }, &mut probe);
+                assert_eq!(times.overlapped, threads > 1, "span {start}+{len}");
+                assert!(probe.got_field);
+                for (k, &n) in interior.iter().enumerate() {
+                    let f = plain.total_force(n, body);
+                    assert_eq!(plain.density_velocity(n, f).1, probe.seen[k], "node {n}");
+                }
+                assert_eq!(plain.steps(), split.steps());
+                let (a, oa) = plain.population_storage();
+                let (b, ob) = split.population_storage();
+                assert_eq!(oa, ob);
+                let diff = a.iter().zip(b).position(|(x, y)| x != y);
+                if let Some(k) = diff {
+                    let slot = geom.box_nodes();
+                    panic!(
+                        "span {start}+{len}, step {step}, {wall:?}: slot {} node {} {:?} ({}) {} vs {}",
+                        k / slot,
+                        k % slot,
+                        geom.coords(k % slot),
+                        geom.fluid[k % slot],
+                        a[k].to_f64(),
+                        b[k].to_f64()
+                    );
+                }
+            }
+        }
+    }
+
+    /// The split step is the plain step, value for value (`==`, so ±0 are equal), for held
+    /// spans in the middle, across the periodic seam and at the limits of the split, in both
+    /// parities, for every wall rule's table layout, f64 and f32, 2 and 3 threads; and the
+    /// work between the sweeps sees the new time inside the held span.
+    #[test]
+    fn split_step_equals_the_plain_step() {
+        let spans = [(5, 8), (20, 9), (0, 2), (1, 22), (23, 3)];
+        for wall in [WallRule::Bouzidi, WallRule::Halfway, WallRule::Cli] {
+            compare::<f64>(2, wall, &spans);
+        }
+        compare::<f32>(3, WallRule::Bouzidi, &spans);
+        // One thread: no pool, the fallback (plain step, then both calls).
+        compare::<f64>(1, WallRule::Bouzidi, &spans[..2]);
+    }
+
+    /// Chunks cover the planes once, in order, with at least two planes each.
+    #[test]
+    fn plane_chunks_cover_every_plane_once() {
+        for (len, parts) in [(24, 4), (5, 4), (3, 2), (2, 8), (1, 3), (160, 16)] {
+            let mut out = Vec::new();
+            split_planes(10..10 + len, parts, &mut out);
+            assert_eq!(out.first().unwrap().start, 10);
+            assert_eq!(out.last().unwrap().end, 10 + len);
+            for w in out.windows(2) {
+                assert_eq!(w[0].end, w[1].start);
+            }
+            assert!(out.iter().all(|c| c.len() >= 2.min(len)), "{out:?}");
+        }
+        let mut plan = SplitPlan::with_capacity(2);
+        plan.plan(PlaneSpan { start: 20, len: 9 }, 24, 2);
+        let mut seen = vec![0; 24];
+        for c in plan.held.iter().chain(&plan.rest) {
+            c.clone().for_each(|z| seen[z] += 1);
+        }
+        assert!(seen.iter().all(|&k| k == 1), "{seen:?}");
+        // The held span's outer planes read outside it: never applied in the first phase.
+        assert!(!plan.deferred_held.contains(&20) && !plan.deferred_held.contains(&4));
+    }
 }

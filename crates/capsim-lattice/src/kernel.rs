@@ -40,11 +40,15 @@
 //! it writes, so both run in parallel in any order.
 //!
 //! **Fusion.** A link at node m needs only values written by the sweep at m and at
-//! m + c_i. Each thread therefore processes the links of its own rows one plane plus one
-//! row behind its sweep front, while those values are still in cache; links whose
-//! neighbour m + c_i belongs to another thread's rows are deferred to a short pass after
-//! the sweep. Nothing the sweep reads is written by a wall update (the targets are the
-//! natural slot of m, read only by the solid node m − c_i, or a solid node's slot).
+//! m + c_i, at most one plane away. The sweep works in chunks of whole z-planes; the tables
+//! are in node order, so a chunk's links are one contiguous range. A chunk applies the links
+//! of its interior planes one plane plus one row behind its sweep front, while those values
+//! are still in cache; the links of its two edge planes read the neighbouring chunks and are
+//! deferred to a short pass after the sweep. Nothing the sweep reads is written by a wall
+//! update (the targets are the natural slot of m, read only by the solid node m − c_i, or a
+//! solid node's slot). Because chunks are plane ranges, a step can also be split by planes
+//! (`Fluid::step_overlapped`): the planes around a capsule first, the others beside the
+//! coupling.
 
 use crate::collision::{collide_chunk, omega_minus};
 use crate::d3q19::{opposite, C, Q};

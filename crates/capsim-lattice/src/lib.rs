@@ -23,7 +23,10 @@ pub mod kernel;
 pub mod real;
 
 pub use collision::Collision;
-pub use fluid::{FieldStats, Fluid, FluidConfig, FluidError, FluidState, StepTimings};
+pub use fluid::{
+    FieldStats, Fluid, FluidConfig, FluidError, FluidState, Overlap, OverlapTimes, PlaneSpan,
+    StepTimings,
+};
 pub use forcing::PulsatileForcing;
 pub use geometry::{Geometry, GeometryError, Shape, WallRule};
 pub use kernel::SimdLevel;
