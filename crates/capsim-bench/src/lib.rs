@@ -5,6 +5,8 @@
 //!   initialisation by the same threads).
 //! * [`lattice`]: MLUPS of the fluid step for the paper-size and a coarse tube, f32/f64,
 //!   1 and 2 threads, plus the variants a scene may switch on (per-node τ and force).
+//! * [`coupled`]: the capsule scene's coupled step against the fluid step alone (the
+//!   non-fluid share), plain and split step order.
 //!
 //! MLUPS count fluid nodes only (solid nodes cost no update). The roofline fraction is
 //! achieved MLUPS / (bandwidth / bytes per update), with the bandwidth of the triad
@@ -12,6 +14,7 @@
 //! the in-place AA pattern: 2 · 19 · sizeof(T) per fluid-node update.
 #![warn(missing_docs)]
 
+pub mod coupled;
 pub mod lattice;
 pub mod stream;
 
@@ -37,6 +40,8 @@ pub struct BenchReport {
     pub lattice: Vec<lattice::LatticeResult>,
     /// Membrane force evaluation cost (level 4, 5120 faces).
     pub membrane: MembraneBench,
+    /// Coupled capsule step against the fluid step alone.
+    pub coupled: Vec<coupled::CoupledResult>,
     /// What MLUPS count.
     pub notes: Vec<String>,
 }
@@ -62,7 +67,7 @@ pub struct MembraneBench {
     /// Nanoseconds per membrane node.
     pub ns_per_node: f64,
     /// Share of one coupled step at capsule diameter 32 (membrane / (membrane + fluid f32,
-    /// 2 threads)), an estimate until the coupling exists.
+    /// 2 threads)), an estimate from these two rows (the `coupled` rows measure the step).
     pub share_of_step_d32: Option<f64>,
 }
 
@@ -108,6 +113,7 @@ pub fn run_bench(opts: &BenchOptions) -> BenchReport {
                 && r.variant == "uniform"
         })
         .map(|r| r.seconds_per_step);
+    let coupled = coupled::measure_all(&threads, opts.quick);
     BenchReport {
         machine: machine(),
         bandwidth,
@@ -118,11 +124,13 @@ pub fn run_bench(opts: &BenchOptions) -> BenchReport {
             ns_per_node: secs / nodes as f64 * 1e9,
             share_of_step_d32: fluid_step.map(|f| secs / (secs + f)),
         },
+        coupled,
         notes: vec![
             "MLUPS count fluid nodes only; solid nodes of the bounding box are never updated.".into(),
             "bytes_per_update = 2·19·sizeof(T) (in-place AA pattern: each population read and written once); wall-link passes are extra and included in the timing.".into(),
             "roofline_fraction = MLUPS / (triad bandwidth incl. write-allocate / bytes_per_update), both measured in this run.".into(),
             "The machine is a shared VM: repeats vary by ±20-30 %; compare rows of one run only.".into(),
+            "Coupled rows: non-fluid share = 1 − (fluid step alone)/(coupled step), the fluid alone on the same lattice with a force field, blocks of the three variants alternated.".into(),
         ],
     }
 }
@@ -183,6 +191,28 @@ impl BenchReport {
                 .map(|f| format!("; estimated share of a coupled step at capsule diameter 32 (f32, 2 threads): {:.1} %", 100.0 * f))
                 .unwrap_or_default()
         );
+        let _ = writeln!(
+            s,
+            "### Coupled step (capsule scene, f32, rk4-linear; blocks alternated, median)\n"
+        );
+        let _ = writeln!(s, "| capsule diameter | markers | fluid nodes | threads | fluid step alone ms | coupled, plain ms | coupled, split ms | non-fluid share plain | non-fluid share split |");
+        let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|");
+        for c in &self.coupled {
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.1} % | {:.1} % |",
+                c.resolution,
+                c.markers,
+                c.fluid_nodes,
+                c.threads,
+                c.fluid_ms,
+                c.plain_ms,
+                c.split_ms,
+                100.0 * c.share_plain,
+                100.0 * c.share_split
+            );
+        }
+        let _ = writeln!(s);
         for n in &self.notes {
             let _ = writeln!(s, "- {n}");
         }

@@ -124,6 +124,9 @@ pub struct PhaseTimes {
     pub hidden: f64,
     /// Steps taken as split steps.
     pub overlapped_steps: u64,
+    /// The split steps' own phases, summed (held sweep, node evaluation, concurrent phase,
+    /// and inside it the rest sweep and the coupling work).
+    pub split: capsim_lattice::OverlapTimes,
 }
 
 impl PhaseTimes {
@@ -606,6 +609,8 @@ pub struct CapsuleInTube<T: Real> {
     /// Marker positions before the current step (the per-step speed check).
     previous: Vec<Vec3>,
     times: PhaseTimes,
+    /// Split steps with more than one thread ([`CapsuleInTube::step`]).
+    overlap: bool,
 }
 
 /// The dynamic state of a [`CapsuleInTube`]: with the parameters it holds, everything a
@@ -807,6 +812,7 @@ impl<T: Real> CapsuleInTube<T> {
             indicator_positions: Vec::new(),
             previous: Vec::with_capacity(n),
             times: PhaseTimes::default(),
+            overlap: overlap_enabled(),
         };
         sim.last = (0.0, sim.r_over_r());
         sim.update_indicator()?;
@@ -841,6 +847,18 @@ impl<T: Real> CapsuleInTube<T> {
     /// Accumulated wall time per phase of the step.
     pub fn phase_times(&self) -> PhaseTimes {
         self.times
+    }
+
+    /// Take split steps when the fluid has more than one thread (default: yes, unless the
+    /// environment sets `CAPSIM_OVERLAP=0`). Either way gives the same values bit for bit;
+    /// this only changes the speed (benchmarks compare both in one run).
+    pub fn set_overlap(&mut self, on: bool) {
+        self.overlap = on;
+    }
+
+    /// The fluid (read-only: geometry, configuration, fields).
+    pub fn fluid(&self) -> &Fluid<T> {
+        &self.fluid
     }
 
     /// The membrane (mesh topology in `membrane().mesh.triangles`).
@@ -927,15 +945,14 @@ impl<T: Real> CapsuleInTube<T> {
         // The held planes: the support of X^n (where the field is non-zero and the markers
         // read the fluid), plus one plane on each side (a node's populations come from at
         // most one plane away).
-        let held = (overlap_enabled()
-            && self.params.threads > 1
-            && self.params.integrator.reads_fluid_once())
-        .then(|| support_planes(self.ibm.kernel, &self.geom, &self.positions))
-        .flatten()
-        .map(|(first, count)| PlaneSpan {
-            start: (first + self.geom.nz - 1) % self.geom.nz,
-            len: count + 2,
-        });
+        let held =
+            (self.overlap && self.params.threads > 1 && self.params.integrator.reads_fluid_once())
+                .then(|| support_planes(self.ibm.kernel, &self.geom, &self.positions))
+                .flatten()
+                .map(|(first, count)| PlaneSpan {
+                    start: (first + self.geom.nz - 1) % self.geom.nz,
+                    len: count + 2,
+                });
         if held.is_some() {
             // The coupling of a split step runs at the new time.
             self.forcing.advance(1.0);
@@ -981,6 +998,13 @@ impl<T: Real> CapsuleInTube<T> {
                 let exposed = t.after_held_s + (t.concurrent_s - t.rest_s).max(0.0);
                 self.times.hidden += (busy - exposed).max(0.0);
                 self.times.overlapped_steps += 1;
+                let acc = &mut self.times.split;
+                acc.held_s += t.held_s;
+                acc.after_held_s += t.after_held_s;
+                acc.concurrent_s += t.concurrent_s;
+                acc.rest_s += t.rest_s;
+                acc.work_s += t.work_s;
+                acc.overlapped = true;
             } else {
                 self.times.fluid += t.held_s;
             }

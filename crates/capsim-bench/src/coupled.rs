@@ -1,0 +1,115 @@
+//! The coupled step against the fluid step alone, in one run: the non-fluid share of a
+//! capsule scene (issue 3's target: ≤ 15 % at capsule diameter 32).
+//!
+//! For each capsule diameter the default tube scene (r0/R = 0.45, f32, rk4-linear, steady
+//! flow) is built once; then, in alternating blocks of the same number of steps:
+//!
+//! * `fluid`: a fluid of the same geometry, τ, wall rule and threads with a per-node force
+//!   field (the kernel variant the capsule's fluid runs), stepped alone;
+//! * `plain`: the capsule scene with the plain step order (fluid step, then the coupling);
+//! * `split`: the capsule scene with the split step (the coupling beside the sweep of the
+//!   planes away from the capsule).
+//!
+//! Each variant's time per step is the median over the rounds. The non-fluid share is
+//! 1 − fluid / coupled: the fraction of the coupled step that the fluid step alone would
+//! not take. Both capsule variants give the same values bit for bit.
+
+use capsim_capsule::{CapsuleInTube, CapsuleParams};
+use capsim_lattice::Fluid;
+use serde::Serialize;
+use std::time::Instant;
+
+/// One capsule diameter.
+#[derive(Debug, Clone, Serialize)]
+pub struct CoupledResult {
+    /// Nodes per capsule diameter.
+    pub resolution: f64,
+    /// Membrane markers.
+    pub markers: usize,
+    /// Fluid nodes.
+    pub fluid_nodes: usize,
+    /// Threads of the fluid (and the coupling).
+    pub threads: usize,
+    /// Steps per block.
+    pub steps_per_block: usize,
+    /// Rounds (blocks per variant).
+    pub rounds: usize,
+    /// Fluid step alone (force-field kernel), ms.
+    pub fluid_ms: f64,
+    /// Coupled step, plain order, ms.
+    pub plain_ms: f64,
+    /// Coupled step, split, ms.
+    pub split_ms: f64,
+    /// 1 − fluid / plain.
+    pub share_plain: f64,
+    /// 1 − fluid / split.
+    pub share_split: f64,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[v.len() / 2]
+}
+
+/// Measures one capsule diameter with `threads` threads.
+pub fn measure(resolution: f64, threads: usize, steps: usize, rounds: usize) -> CoupledResult {
+    let mut sim = CapsuleInTube::<f32>::new(CapsuleParams {
+        resolution,
+        r0_over_r: 0.45,
+        threads,
+        ..Default::default()
+    })
+    .expect("the default scene builds");
+    let mut fluid =
+        Fluid::<f32>::new(sim.fluid().geometry().clone(), *sim.fluid().config()).expect("fluid");
+    fluid.enable_force_field();
+    let force = [0.0, 0.0, sim.units().body_force];
+    // Warm-up: page faults, the cache box, the spreading plans.
+    for _ in 0..10 {
+        sim.step().expect("coupled step");
+        fluid.step(force);
+    }
+    let (mut tf, mut tp, mut ts) = (Vec::new(), Vec::new(), Vec::new());
+    let per_step = |t: Instant| 1e3 * t.elapsed().as_secs_f64() / steps as f64;
+    for _ in 0..rounds {
+        let t = Instant::now();
+        for _ in 0..steps {
+            fluid.step(force);
+        }
+        tf.push(per_step(t));
+        for (split, out) in [(false, &mut tp), (true, &mut ts)] {
+            sim.set_overlap(split);
+            let t = Instant::now();
+            for _ in 0..steps {
+                sim.step().expect("coupled step");
+            }
+            out.push(per_step(t));
+        }
+    }
+    let (fluid_ms, plain_ms, split_ms) = (median(tf), median(tp), median(ts));
+    CoupledResult {
+        resolution,
+        markers: sim.positions().len(),
+        fluid_nodes: sim.fluid_nodes(),
+        threads,
+        steps_per_block: steps,
+        rounds,
+        fluid_ms,
+        plain_ms,
+        split_ms,
+        share_plain: 1.0 - fluid_ms / plain_ms,
+        share_split: 1.0 - fluid_ms / split_ms,
+    }
+}
+
+/// The capsule diameters of the report (12, 16, 32; quick: 8) at the largest thread count.
+pub fn measure_all(threads: &[usize], quick: bool) -> Vec<CoupledResult> {
+    let t = threads.iter().copied().max().unwrap_or(1);
+    if quick {
+        return vec![measure(8.0, t, 20, 2)];
+    }
+    [(12.0, 600), (16.0, 300), (32.0, 60)]
+        .iter()
+        .map(|&(d, steps)| measure(d, t, steps, 5))
+        .collect()
+}
