@@ -9,7 +9,10 @@
 //! * [`interpolate()`]: U(X_k) = Σ_x u(x) δ_h(x − X_k), each node velocity evaluated once.
 //! * [`spread()`]: f(x) = Σ_k F_k δ_h(x − X_k) into the fluid's force field, renormalized over
 //!   fluid nodes near walls so that Σ_x f = Σ_k F_k exactly.
-//! * [`advect_markers`]: X ← X + ∫U dt with explicit Euler or RK4 on the frozen field.
+//! * [`advect_markers`]: X ← X + ∫U dt with explicit Euler or RK4 on the frozen field;
+//!   [`prepare_advection`] + [`advect_prepared`] split it into "read the fluid" and "move
+//!   from the cache" for a driver that overlaps the second half with the fluid sweep
+//!   (`capsim-capsule`'s split step; [`support_planes`] says which planes the first reads).
 //! * [`markers_outside`]: markers that left the fluid (divergence detection).
 //! * [`indicator`]: the inside/outside field α of the closed membrane and the local
 //!   relaxation rate of a viscosity contrast λ ≠ 1.
