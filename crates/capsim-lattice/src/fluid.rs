@@ -434,11 +434,18 @@ impl<T: Real> Fluid<T> {
         let fits = self.pool.is_some() && held.start < nz && held.len >= 2 && held.len + 2 <= nz;
         if !fits {
             self.step(body_force);
-            let t1 = std::time::Instant::now();
-            work.after_held(self);
-            let t2 = std::time::Instant::now();
-            work.concurrent(self.force_field.as_mut());
-            let t3 = std::time::Instant::now();
+            // The work runs on this instance's pool (if any), as it would inside a split step.
+            let mut run = |this: &mut Self| {
+                let t1 = std::time::Instant::now();
+                work.after_held(this);
+                let t2 = std::time::Instant::now();
+                work.concurrent(this.force_field.as_mut());
+                (t1, t2, std::time::Instant::now())
+            };
+            let (t1, t2, t3) = match self.pool.clone() {
+                Some(pool) => pool.install(|| run(self)),
+                None => run(self),
+            };
             return OverlapTimes {
                 held_s: (t1 - t0).as_secs_f64(),
                 after_held_s: (t2 - t1).as_secs_f64(),
@@ -1268,7 +1275,8 @@ mod tests {
             for step in 0..4 {
                 plain.step(body);
                 let times = split.step_overlapped(body, PlaneSpan { start, len }, &mut probe);
-                assert_eq!(times.overlapped, threads > 1, "span {start}+{len}");
+                let splits = threads > 1 && len + 2 <= nz;
+                assert_eq!(times.overlapped, splits, "span {start}+{len}");
                 assert!(probe.got_field);
                 for (k, &n) in interior.iter().enumerate() {
                     let f = plain.total_force(n, body);
@@ -1301,7 +1309,8 @@ mod tests {
     /// work between the sweeps sees the new time inside the held span.
     #[test]
     fn split_step_equals_the_plain_step() {
-        let spans = [(5, 8), (20, 9), (0, 2), (1, 22), (23, 3)];
+        // (3, 23) leaves one plane: the fallback (plain step, then the work on the pool).
+        let spans = [(5, 8), (20, 9), (0, 2), (1, 22), (23, 3), (3, 23)];
         for wall in [WallRule::Bouzidi, WallRule::Halfway, WallRule::Cli] {
             compare::<f64>(2, wall, &spans);
         }
