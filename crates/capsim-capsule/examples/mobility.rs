@@ -17,7 +17,7 @@ use capsim_ibm::{
 };
 use capsim_lattice::{Fluid, FluidConfig, Geometry};
 use capsim_membrane::{
-    suggest_level, BendingParams, ElasticParams, Law, Membrane, MembraneParams, Vec3,
+    suggest_level, BendingParams, ElasticParams, Law, Membrane, MembraneParams, Mesh, Vec3,
 };
 
 fn main() {
@@ -56,24 +56,11 @@ fn main() {
     };
     // Stiffness number S = Gs (1 + 2C) / (ν h) = 0.5 with h ≈ the mean edge.
     let c = 100.0;
-    let probe = Membrane::icosphere(
-        level,
-        a0,
-        MembraneParams {
-            elastic: ElasticParams {
-                gs: 1.0,
-                law: Law::Skalak { c },
-            },
-            bending: BendingParams::NONE,
-            volume_penalty: 0.0,
-        },
-    )
-    .expect("mesh");
-    let h = probe.mesh.edge_stats(&probe.mesh.reference).mean;
+    let mesh = Mesh::icosphere(level, a0).expect("mesh");
+    let h = mesh.edge_stats(&mesh.reference).mean;
     let gs = 0.5 * nu * h / (1.0 + 2.0 * c);
-    let membrane = Membrane::icosphere(
-        level,
-        a0,
+    let membrane = Membrane::new(
+        mesh,
         MembraneParams {
             elastic: ElasticParams {
                 gs,

@@ -937,7 +937,7 @@ impl<T: Real> CapsuleInTube<T> {
     /// around the capsule's kernel support are swept first, the node velocities there are
     /// evaluated, and the markers move, the membrane forces are computed and spread while
     /// the other planes are swept. Same values as the plain order, bit for bit (test
-    /// `restored_state_continues_bit_identically_across_thread_counts`); `CAPSIM_OVERLAP=0`
+    /// `split_steps_are_bit_identical_to_plain_steps`); `CAPSIM_OVERLAP=0`
     /// switches it off.
     pub fn step(&mut self) -> Result<(), CapsuleError> {
         let t0 = std::time::Instant::now();
@@ -966,7 +966,7 @@ impl<T: Real> CapsuleInTube<T> {
         };
         self.previous.clear();
         self.previous.extend_from_slice(&self.positions);
-        let state = CoupledState {
+        let mut state = CoupledState {
             positions: &mut self.positions,
             forces: &mut self.forces,
             workspace: &mut self.workspace,
@@ -1010,7 +1010,6 @@ impl<T: Real> CapsuleInTube<T> {
             }
             work.result
         } else {
-            let mut state = state;
             self.fluid.step(force);
             self.times.fluid += t0.elapsed().as_secs_f64();
             self.forcing.advance(1.0);

@@ -174,7 +174,8 @@ pub struct StepTimings {
     pub steps: u64,
     /// Stream–collide sweep with the wall links fused into it, seconds.
     pub sweep_s: f64,
-    /// Deferred wall links (those at the borders of the threads' row chunks), seconds.
+    /// Deferred wall links (those of the chunks' edge planes), seconds; plain steps only
+    /// (a split step counts them in its sweep phases).
     pub walls_s: f64,
     /// Whole steps, seconds.
     pub total_s: f64,
@@ -231,13 +232,11 @@ impl<T: Real> Fluid<T> {
             ny: geom.ny,
             nz: geom.nz,
         };
-        let order: Vec<usize> = (0..geom.links.len()).collect();
         let wall_tables = build_wall_tables(
             &geom,
             config.wall,
             config.collision.magic(config.tau),
             config.tau - 0.5,
-            &order,
         );
         let (plane_rows, plane_links) = plane_index(&geom);
         // One thread: one chunk (two deferred planes); more: two chunks per thread, enough
@@ -766,15 +765,15 @@ fn build_wall_tables<T: Real>(
     rule: WallRule,
     magic: f64,
     lambda_plus: f64,
-    order: &[usize],
 ) -> [Vec<WallEntry<T>>; 2] {
     let slot = geom.box_nodes();
     let at = |i: usize, n: usize| (i * slot + n) as u32;
     let mut after_odd = Vec::with_capacity(geom.links.len());
     let mut after_even = Vec::with_capacity(geom.links.len());
     let split = curvature_split(&geom.shape);
-    for &k in order {
-        let l = &geom.links[k];
+    // In node order (as the geometry lists them): the links of a range of planes are then
+    // one contiguous range of each table.
+    for l in &geom.links {
         let (m, i) = (l.node, l.dir);
         let o = opposite(i);
         let s = geom.neighbor(m, i, -1);
