@@ -6,10 +6,11 @@
 //! * `entries`: one `[ux, uy, uz, χ]` per box node (32 bytes; 2 MB at d0 = 32, in L2). χ is 1
 //!   at a fluid node and 0 at a solid one; a solid entry stays `[0; 4]` for the life of the
 //!   box, a fluid entry's velocity is valid where its `have` bit is set in this generation.
-//!   With the χ lane, one 4-lane multiply–add per support node gives Σ w u and Σ_fluid w
-//!   without a branch on the node type; adding the exact zeros of a solid node to a sum
-//!   leaves it unchanged, so the result is bit-identical to the sum over fluid nodes alone
-//!   (the original algorithm, test `bit_identical_across_threads_and_to_the_plain_sum`).
+//!   With the χ lane, one 4-lane multiply–add per support node gives the row sums of Σ w u
+//!   and Σ_fluid w (separable: Σ_{k,j} φ_j φ_k Σ_i φ_i, see `sum_fast`) without a branch on
+//!   the node type; adding the exact zeros of a solid node to a sum leaves it unchanged, so
+//!   the result is bit-identical to the sum over fluid nodes alone (the plain sum of test
+//!   `bit_identical_across_threads_and_to_the_plain_sum`).
 //! * Per box row (fixed y, z; x contiguous in the lattice), three bit masks of
 //!   ⌈extent_x/64⌉ words: `fluid` (built with the box), `need` (support of the current stage,
 //!   rebuilt per stage) and `have` (velocity cached in the row's generation `have_gen`).
@@ -332,15 +333,18 @@ impl NodeCache {
     /// [`NodeCache::sum_general`]). Every rule takes this sum away from walls, so they agree
     /// there bit for bit.
     ///
-    /// * The value: acc = Σ w [u, χ] node by node in the order of the plain sum. A solid
-    ///   node adds exact zeros (+0 to a sum that started at +0), so U and Σ_fluid w are
-    ///   bit-identical to the sums over fluid nodes of [`NodeCache::sum_general`], whose
-    ///   wall part is +0.
-    /// * The gradient, separably: per support row (j, k) the row sums R = Σ_i φ_i [u, χ]_i
-    ///   and R′ = Σ_i φ′_i [u, χ]_i, then ∂x = Σ φ_j φ_k R′, ∂y = Σ φ′_j φ_k R,
-    ///   ∂z = Σ φ_j φ′_k R: 3 instead of 12 multiply–adds per node. The same sum in
-    ///   another order, so it differs from the node-by-node one by round-off only (≈1e-16
-    ///   relative; the tests for linear fields hold to 1e-13).
+    /// * The value, separably: per support row (j, k) the row sum R = Σ_i φ_i [u, χ]_i, then
+    ///   acc = Σ_{k,j} (φ_j φ_k) R in row order (the order of
+    ///   [`NodeCache::sum_general`] and of the tests' plain sum). A solid node adds exact
+    ///   zeros (+0 to a sum that started at +0), so U and Σ_fluid w are bit-identical to the
+    ///   sums over fluid nodes of [`NodeCache::sum_general`], whose wall part is +0. One
+    ///   multiply–add per node instead of two, and a dependency chain of W + W² additions
+    ///   instead of W³ (measured in docs/performance.md, session 7).
+    /// * The gradient, separably from the same row sums R and R′ = Σ_i φ′_i [u, χ]_i:
+    ///   ∂x = Σ φ_j φ_k R′, ∂y = Σ φ′_j φ_k R, ∂z = Σ φ_j φ′_k R: 3 instead of 12
+    ///   multiply–adds per node. The same sum in another order, so it differs from the
+    ///   node-by-node one of [`NodeCache::sum_general`] by round-off only (≈1e-16 relative;
+    ///   the tests for linear fields hold to 1e-13).
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     fn sum_fast<const GRAD: bool, const W: usize>(
@@ -366,20 +370,21 @@ impl NodeCache {
                 let mut r = [0.0; 4];
                 let mut rd = [0.0; 4];
                 for i in 0..W {
-                    let w = s.w[0][i] * wjk;
                     for c in 0..4 {
-                        acc[c] += w * e[i][c];
+                        r[c] += s.w[0][i] * e[i][c];
                     }
                     if GRAD {
                         for c in 0..4 {
-                            r[c] += s.w[0][i] * e[i][c];
                             rd[c] += dw[0][i] * e[i][c];
                         }
                     }
                     if e[i][3] == 0.0 {
                         solid = true;
-                        near_wall |= w > 0.0;
+                        near_wall |= s.w[0][i] * wjk > 0.0;
                     }
+                }
+                for c in 0..4 {
+                    acc[c] += wjk * r[c];
                 }
                 if GRAD {
                     let (gy, gz) = (dw[1][j] * s.w[2][k], s.w[1][j] * dw[2][k]);
@@ -451,6 +456,9 @@ impl NodeCache {
                 } else {
                     ex * (l[1][j] + ey * l[2][k])
                 };
+                // Row sums of the fluid part (the separable order of `sum_fast`).
+                let mut ru = [0.0; 3];
+                let mut rw = 0.0;
                 for i in 0..s.width {
                     let w = s.w[0][i] * wjk;
                     let g = if GRAD {
@@ -470,10 +478,10 @@ impl NodeCache {
                     match e {
                         Some(e) if e[3] != 0.0 => {
                             let v = [e[0], e[1], e[2]];
-                            u[0] += w * v[0];
-                            u[1] += w * v[1];
-                            u[2] += w * v[2];
-                            fluid_w += w;
+                            ru[0] += s.w[0][i] * v[0];
+                            ru[1] += s.w[0][i] * v[1];
+                            ru[2] += s.w[0][i] * v[2];
+                            rw += s.w[0][i];
                             if GRAD {
                                 for a in 0..3 {
                                     for c in 0..3 {
@@ -508,6 +516,10 @@ impl NodeCache {
                         _ => {}
                     }
                 }
+                for c in 0..3 {
+                    u[c] += wjk * ru[c];
+                }
+                fluid_w += wjk * rw;
             }
         }
         if near_wall {

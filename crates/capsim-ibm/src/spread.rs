@@ -148,24 +148,49 @@ impl SpreadBox {
         self.touched = 0;
     }
 
-    /// Σ_fluid δ_h over the support with box coordinates `l`, in the order of
-    /// [`Stencil::fluid_weight`] (bit for bit; a node outside the lattice is not fluid).
+    /// Σ_fluid δ_h over the support with box coordinates `l`, in the separable order of
+    /// [`Stencil::fluid_weight`] (bit for bit; a node outside the lattice is not fluid). A
+    /// support row whose nodes are all fluid (every row away from walls) takes the full row
+    /// sum Σ_i φ_i, computed once, instead of testing its bits.
     #[inline]
     fn fluid_weight(&self, st: &Stencil, l: &[[usize; MAX_SUPPORT]; 3]) -> f64 {
         let ey = self.frame.extent[1];
+        let width = st.width;
+        let full_row: f64 = st.w[0][..width].iter().fold(0.0, |a, &w| a + w);
+        // The valid x of a support are consecutive from `i0` (x is bounded, never periodic).
+        let i0 = (0..width).find(|&i| l[0][i] != OUTSIDE);
+        let all_x = i0 == Some(0) && l[0][width - 1] != OUTSIDE;
+        let (word, shift) = (l[0][0] / 64, l[0][0] % 64);
+        let bits = (1u64 << width) - 1;
         let mut s = 0.0;
-        for k in 0..st.width {
-            for j in 0..st.width {
+        for k in 0..width {
+            for j in 0..width {
                 if l[1][j] == OUTSIDE {
                     continue;
                 }
                 let row = (l[1][j] + ey * l[2][k]) * self.words;
-                for i in 0..st.width {
-                    let lx = l[0][i];
-                    if lx != OUTSIDE && self.fluid[row + lx / 64] >> (lx % 64) & 1 == 1 {
-                        s += st.weight(i, j, k);
+                let full = all_x && {
+                    let lo = self.fluid[row + word] >> shift;
+                    let m = if shift + width > 64 {
+                        lo | self.fluid[row + word + 1] << (64 - shift)
+                    } else {
+                        lo
+                    };
+                    m & bits == bits
+                };
+                let r = if full {
+                    full_row
+                } else {
+                    let mut r = 0.0;
+                    for i in 0..width {
+                        let lx = l[0][i];
+                        if lx != OUTSIDE && self.fluid[row + lx / 64] >> (lx % 64) & 1 == 1 {
+                            r += st.w[0][i];
+                        }
                     }
-                }
+                    r
+                };
+                s += st.w[1][j] * st.w[2][k] * r;
             }
         }
         s

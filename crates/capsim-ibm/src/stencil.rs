@@ -129,17 +129,20 @@ impl Stencil {
     }
 
     /// Sum of the weights over the fluid nodes of the support (1 when the support lies
-    /// entirely in the fluid, up to round-off).
+    /// entirely in the fluid, up to round-off), separably: per support row (j, k) the row
+    /// sum r = Σ_{fluid i} φ_i in order of i, then Σ_{k,j} (φ_j φ_k) r in row order.
     pub fn fluid_weight(&self, geom: &Geometry) -> f64 {
         let mut s = 0.0;
         for k in 0..self.width {
             for j in 0..self.width {
+                let mut r = 0.0;
                 for i in 0..self.width {
                     let n = self.index(geom, i, j, k);
                     if n != OUTSIDE && geom.fluid[n] {
-                        s += self.weight(i, j, k);
+                        r += self.w[0][i];
                     }
                 }
+                s += self.w[1][j] * self.w[2][k] * r;
             }
         }
         s

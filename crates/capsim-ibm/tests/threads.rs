@@ -8,22 +8,25 @@ use capsim_ibm::*;
 use capsim_lattice::{Fluid, FluidConfig, Geometry, Shape};
 use capsim_membrane::{suggest_level, Mesh, Vec3};
 
-/// U(X) = Σ u δ_h without any cache, in the order of the original implementation.
+/// U(X) = Σ u δ_h without any cache, separably: per support row (j, k) the fluid row sums
+/// Σ_i φ_i u_i and Σ_i φ_i, added with the weight φ_j φ_k in row order (the wall part node
+/// by node).
 fn reference<S: VelocitySource>(src: &S, geom: &Geometry, params: &IbmParams, p: Vec3) -> Vec3 {
     let s = Stencil::new(params.kernel, geom, p);
     let (mut u, mut wall, mut fw) = ([0.0; 3], [0.0; 3], 0.0);
     for k in 0..s.width {
         for j in 0..s.width {
             let wjk = s.w[1][j] * s.w[2][k];
+            let (mut ru, mut rw) = ([0.0; 3], 0.0);
             for i in 0..s.width {
                 let w = s.w[0][i] * wjk;
                 let n = s.index(geom, i, j, k);
                 if n != OUTSIDE && geom.fluid[n] {
                     let v = src.velocity(n);
                     for a in 0..3 {
-                        u[a] += w * v[a];
+                        ru[a] += s.w[0][i] * v[a];
                     }
-                    fw += w;
+                    rw += s.w[0][i];
                 } else if w > 0.0 {
                     let v = wall_velocity(geom, s.first[0] + i as i64);
                     for a in 0..3 {
@@ -31,6 +34,10 @@ fn reference<S: VelocitySource>(src: &S, geom: &Geometry, params: &IbmParams, p:
                     }
                 }
             }
+            for a in 0..3 {
+                u[a] += wjk * ru[a];
+            }
+            fw += wjk * rw;
         }
     }
     let v = if fw == 0.0 {
