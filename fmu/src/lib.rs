@@ -187,7 +187,7 @@ pub static VARIABLES: [Variable; 32] = [
         "Steps between updates of the inside/outside indicator (viscosity_ratio != 1 only)")
         .range(1.0, 1000.0),
     Variable::integer("preset", vr::PRESET, Parameter, Fixed, 0,
-        "Accuracy preset: 0 = custom (the parameters as set), 1 = fast (resolution 8, Euler), 2 = balanced (resolution 12, RK4: the defaults), 3 = fine (resolution 24, RK4); a preset overrides resolution, lattice_velocity, rk4 and double_precision (docs/accuracy.md gives each one's error and cost)")
+        "Accuracy preset: 0 = custom (the parameters as set), 1 = fast (resolution 8, Euler), 2 = balanced (resolution 12, RK4: the defaults), 3 = fine (resolution 16, RK4, u = 0.01); a preset overrides resolution, lattice_velocity, rk4 and double_precision (docs/accuracy.md gives each one's error and cost)")
         .range(0.0, 3.0),
     Variable::integer("wall_rule", vr::WALL_RULE, Parameter, Fixed, 1,
         "Tube-wall rule of the lattice: 1 = bouzidi (interpolated bounce-back, the default), 2 = halfway bounce-back (robust when the membrane comes within about 2 lattice spacings of the wall: the paper's start r0/R = 0.55 needs it, with lattice_velocity <= 0.01 at resolution 12), 3 = cli, 4 = cli-plain (docs/fluid.md, docs/coupling.md)")

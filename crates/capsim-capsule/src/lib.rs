@@ -1343,7 +1343,11 @@ pub enum Preset {
     Fast,
     /// Resolution 12, RK4: the default.
     Balanced,
-    /// Resolution 24, RK4: the study's reference.
+    /// Resolution 16, RK4 on the linearized field, u = 0.01: the most accurate migration
+    /// time per cost measured (docs/accuracy.md, "Presets"). T*'s error grows as (u R)², so
+    /// a finer lattice only pays with a smaller u: resolution 24 at u = 0.02 (this preset
+    /// until session 7) gave T* = 10.69 at 3.5× the cost, against 12.94 here and 15.13 for
+    /// resolution 24 extrapolated to u → 0.
     Fine,
 }
 
@@ -1375,14 +1379,14 @@ impl Preset {
 
     /// The settings.
     pub fn settings(self) -> PresetSettings {
-        let (resolution, integrator) = match self {
-            Preset::Fast => (8.0, Integrator::Euler),
-            Preset::Balanced => (12.0, Integrator::Rk4Linear),
-            Preset::Fine => (24.0, Integrator::Rk4Linear),
+        let (resolution, lattice_velocity, integrator) = match self {
+            Preset::Fast => (8.0, 0.02, Integrator::Euler),
+            Preset::Balanced => (12.0, 0.02, Integrator::Rk4Linear),
+            Preset::Fine => (16.0, 0.01, Integrator::Rk4Linear),
         };
         PresetSettings {
             resolution,
-            lattice_velocity: 0.02,
+            lattice_velocity,
             integrator,
             double_precision: false,
         }

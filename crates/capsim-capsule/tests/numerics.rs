@@ -122,3 +122,24 @@ fn fluid_fields_hold_the_poiseuille_start_and_the_viscosity_of_the_capsule() {
     let sphere = 4.0 / 3.0 * std::f64::consts::PI * a0.powi(3);
     assert!((volume / sphere - 1.0).abs() < 0.05, "{volume} vs {sphere}");
 }
+
+/// The fine preset is finer than the balanced one in both measured error laws of the
+/// migration time (docs/accuracy.md): more nodes per diameter, and a smaller lattice-velocity
+/// bias, ≈ −0.36 (u R)²/Re relative (R in lattice units), which grows with R at a fixed u;
+/// and each preset applies its own u.
+#[test]
+fn finer_presets_do_not_raise_the_velocity_bias() {
+    use capsim_capsule::Preset;
+    let bias = |p: Preset| {
+        let s = p.settings();
+        let radius = s.resolution / (2.0 * CapsuleParams::default().confinement);
+        0.36 * (s.lattice_velocity * radius).powi(2) / CapsuleParams::default().reynolds
+    };
+    let [_, balanced, fine] = Preset::ALL.map(bias);
+    assert!(Preset::Fine.settings().resolution > Preset::Balanced.settings().resolution);
+    assert!(fine < balanced, "fine {fine} against balanced {balanced}");
+    // Fine: 0.36 · (0.01 · 20)² / 0.2 = 7.2 % (measured: 12.94 against 13.56 at u → 0, −4.6 %).
+    assert!((fine - 0.072).abs() < 1e-9, "{fine}");
+    let applied = Preset::Fine.apply(CapsuleParams::default());
+    assert_eq!((applied.resolution, applied.lattice_velocity), (16.0, 0.01));
+}

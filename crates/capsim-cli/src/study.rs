@@ -87,6 +87,21 @@ pub fn cases(quick: bool) -> Vec<Case> {
             (false, "steady") => &[8.0, 10.0, 12.0, 16.0],
             (false, _) => &[8.0, 12.0, 16.0],
         };
+        if !quick {
+            // The fine preset (its own u: the bias of T* grows as (u R)²).
+            let fine_preset = capsim_capsule::Preset::Fine.settings();
+            add(
+                group,
+                "preset",
+                format!(
+                    "{group}: resolution {}, u = {} (fine preset)",
+                    fine_preset.resolution, fine_preset.lattice_velocity
+                ),
+                capsim_capsule::Preset::Fine.apply(g),
+                false,
+                &reference,
+            );
+        }
         for &r in resolutions {
             let label = if r == b.resolution {
                 format!("{group}: default (resolution {r})")
@@ -404,7 +419,10 @@ pub fn ratio_table(cases: &[Case]) -> String {
             .and_then(|c| c.result.as_ref()?.migration_time)
     };
     let mut rows: Vec<(f64, f64, bool)> = Vec::new();
-    for c in cases.iter().filter(|c| c.group == "pulsatile") {
+    for c in cases
+        .iter()
+        .filter(|c| c.group == "pulsatile" && (c.knob == "resolution" || c.knob == "reference"))
+    {
         let r = c.params.resolution;
         if let (Some(p), Some(s)) = (find("pulsatile", r), find("steady", r)) {
             rows.push((r, p / s, c.knob == "reference"));
@@ -435,38 +453,45 @@ capsim-opt minimizes T*(A, f*)/T*_steady. At A = 1, f* = 0.01, per resolution:
     m
 }
 
-/// The accuracy presets with their measured errors: fast ≈ the resolution-8 runs (its
-/// explicit Euler is measured separately, in the steady group), balanced = the default,
-/// fine = the reference.
+/// The accuracy presets with their measured errors: each preset takes the resolution run
+/// of the study with its resolution and lattice velocity (fast ≈ the resolution-8 run, whose
+/// explicit Euler is measured separately in the steady group; balanced = the default). A
+/// preset without such a run shows "not run" rather than another run's numbers.
 pub fn preset_table(cases: &[Case]) -> String {
-    let pick = |group: &str, res: f64| {
+    let pick = |group: &str, res: f64, u: f64| {
         cases.iter().find(|c| {
             c.group == group
                 && c.params.resolution == res
-                && (c.knob == "resolution" || c.knob == "reference")
+                && c.params.lattice_velocity == u
+                && matches!(c.knob.as_str(), "resolution" | "reference" | "preset")
         })
     };
     let mut m = String::from(
         "\n## Presets\n\nThe presets of scenes (`numerics.preset`), the FMU (`preset`) and capsim-opt (`--preset`), with the errors measured above (steady and pulsatile groups; the objective is T*(A = 1, f* = 0.01)/T*_steady). `fast` also switches to explicit Euler, whose own effect is in the steady table.\n\n| preset | settings | ΔT* steady | ΔT* pulsatile | max\\|Δr/R\\| steady | wall time steady (s) | cost against balanced |\n|---|---|---|---|---|---|---|\n",
     );
-    let base_wall = pick("steady", 12.0)
+    let balanced = capsim_capsule::Preset::Balanced.settings();
+    let base_wall = pick("steady", balanced.resolution, balanced.lattice_velocity)
         .and_then(|c| c.result.as_ref())
         .map(|r| r.wall_s);
     for preset in capsim_capsule::Preset::ALL {
         let st = preset.settings();
         let (s, p) = (
-            pick("steady", st.resolution),
-            pick("pulsatile", st.resolution),
+            pick("steady", st.resolution, st.lattice_velocity),
+            pick("pulsatile", st.resolution, st.lattice_velocity),
         );
-        let err = |c: Option<&Case>| {
-            c.and_then(|c| errors(c, cases))
-                .map_or("(reference)".to_string(), |e| {
-                    format!("{:+.1} %", 100.0 * e.migration_time)
-                })
+        // "—": the run stopped early (no comparable history).
+        let err = |c: Option<&Case>| match c {
+            None => "not run".to_string(),
+            Some(c) if c.knob == "reference" => "(reference)".to_string(),
+            Some(c) => errors(c, cases).map_or("—".to_string(), |e| {
+                format!("{:+.1} %", 100.0 * e.migration_time)
+            }),
         };
-        let dr = s
-            .and_then(|c| errors(c, cases))
-            .map_or("(reference)".to_string(), |e| format!("{:.4}", e.r_over_r));
+        let dr = match s {
+            None => "not run".to_string(),
+            Some(c) if c.knob == "reference" => "(reference)".to_string(),
+            Some(c) => errors(c, cases).map_or("—".to_string(), |e| format!("{:.4}", e.r_over_r)),
+        };
         let wall = s.and_then(|c| c.result.as_ref()).map(|r| r.wall_s);
         let _ = writeln!(
             m,
