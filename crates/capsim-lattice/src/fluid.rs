@@ -610,6 +610,9 @@ impl<T: Real> Fluid<T> {
     }
 
     /// Statistics over all fluid nodes (parallel). `force` is the uniform force now.
+    ///
+    /// Per node: ρ = 1 + Σ g_i and u = (Σ c_i g_i + F/2)/ρ as in [`Fluid::density_velocity`],
+    /// swept row by row (see the comment inside).
     pub fn stats(&self, force: [f64; 3]) -> FieldStats {
         let geom = &self.geom;
         let id = FieldStats {
@@ -619,17 +622,49 @@ impl<T: Real> Fluid<T> {
             mass_deviation: 0.0,
             finite: true,
         };
+        let slot = geom.box_nodes();
+        let (f, odd) = (&self.f, self.odd);
+        // Per row, in chunks of up to STATS_CHUNK nodes: one pass per population over
+        // consecutive addresses (after an odd step at the neighbours along −c_i, the same
+        // shift for the whole run: x is never periodic and no fluid node lies on x = 0 or
+        // nx − 1), then the nodes in x order. Each node gets the operations of
+        // `density_velocity` in the same order, so the statistics are those of the
+        // node-by-node pass bit for bit (test `stats_match_the_node_by_node_pass`), without
+        // its 19 scattered loads per node.
         let row_stats = |row: &RowSpan| {
             let mut s = id;
-            for x in row.x0..row.x1 {
-                let n = geom.index(x, row.y, row.z);
-                let (rho, u) = self.density_velocity(n, self.total_force(n, force));
-                let sp = (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt();
-                s.finite &= rho.is_finite() && sp.is_finite();
-                s.max_speed = s.max_speed.max(sp);
-                s.min_density = s.min_density.min(rho);
-                s.max_density = s.max_density.max(rho);
-                s.mass_deviation += rho - 1.0;
+            let mut x0 = row.x0;
+            while x0 < row.x1 {
+                let len = (row.x1 - x0).min(STATS_CHUNK);
+                let n0 = geom.index(x0, row.y, row.z);
+                let mut sums = [[0.0f64; 4]; STATS_CHUNK];
+                for i in 0..Q {
+                    let base = if odd {
+                        opposite(i) * slot + geom.neighbor_xyz(x0, row.y, row.z, i, -1)
+                    } else {
+                        i * slot + n0
+                    };
+                    let c = [C[i][0] as f64, C[i][1] as f64, C[i][2] as f64];
+                    for (sum, &g) in sums[..len].iter_mut().zip(&f[base..base + len]) {
+                        let g = g.to_f64();
+                        sum[0] += g;
+                        for a in 0..3 {
+                            sum[1 + a] += c[a] * g;
+                        }
+                    }
+                }
+                for (k, sum) in sums[..len].iter().enumerate() {
+                    let force = self.total_force(n0 + k, force);
+                    let rho = 1.0 + sum[0];
+                    let u: [f64; 3] = std::array::from_fn(|a| (sum[1 + a] + 0.5 * force[a]) / rho);
+                    let sp = (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt();
+                    s.finite &= rho.is_finite() && sp.is_finite();
+                    s.max_speed = s.max_speed.max(sp);
+                    s.min_density = s.min_density.min(rho);
+                    s.max_density = s.max_density.max(rho);
+                    s.mass_deviation += rho - 1.0;
+                }
+                x0 += len;
             }
             s
         };
@@ -1089,6 +1124,9 @@ fn plane_index(geom: &Geometry) -> (Vec<usize>, Vec<usize>) {
     (rows, links)
 }
 
+/// Nodes per chunk of a row in [`Fluid::stats`] (the partial sums live on the stack).
+const STATS_CHUNK: usize = 64;
+
 /// Everything one sweep of one step needs, shared by the threads of the sweep.
 struct StepCtx<'a, T: Real> {
     ptr: SyncPtr<T>,
@@ -1240,6 +1278,67 @@ mod tests {
         fn concurrent(&mut self, field: Option<&mut [Vec<T>; 3]>) {
             self.got_field = field.is_some();
         }
+    }
+
+    /// The node-by-node statistics of the original `Fluid::stats` (the reference).
+    fn stats_node_by_node<T: Real>(fluid: &Fluid<T>, force: [f64; 3]) -> FieldStats {
+        let geom = fluid.geometry();
+        let mut s = FieldStats {
+            max_speed: 0.0,
+            min_density: f64::INFINITY,
+            max_density: f64::NEG_INFINITY,
+            mass_deviation: 0.0,
+            finite: true,
+        };
+        for row in &geom.rows {
+            for x in row.x0..row.x1 {
+                let n = geom.index(x, row.y, row.z);
+                let (rho, u) = fluid.density_velocity(n, fluid.total_force(n, force));
+                let sp = (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt();
+                s.finite &= rho.is_finite() && sp.is_finite();
+                s.max_speed = s.max_speed.max(sp);
+                s.min_density = s.min_density.min(rho);
+                s.max_density = s.max_density.max(rho);
+                s.mass_deviation += rho - 1.0;
+            }
+        }
+        s
+    }
+
+    #[test]
+    fn stats_match_the_node_by_node_pass() {
+        // A tube wider than one stats chunk (R = 40: rows of up to 80 nodes), a force
+        // field, both parities of the AA pattern, f32 and f64, one thread (the row order of
+        // the serial fold is the reference's).
+        fn check<T: Real>() {
+            let geom = Geometry::tube(40.3, [0.31, 0.62], 3).unwrap();
+            let mut fluid = Fluid::<T>::new(geom, FluidConfig::default()).unwrap();
+            fluid.set_equilibrium(|x, y, z| {
+                let (x, y, z) = (x as f64, y as f64, z as f64);
+                [
+                    1e-3 * (0.1 * y).sin(),
+                    -2e-3 * (0.2 * z).cos(),
+                    1e-2 * (1.0 + 0.01 * x),
+                ]
+            });
+            local_force(&mut fluid, |z| z == 1);
+            let body = [0.0, 0.0, 1e-5];
+            for step in 0..3 {
+                let (fast, slow) = (fluid.stats(body), stats_node_by_node(&fluid, body));
+                assert_eq!(
+                    fast.max_speed.to_bits(),
+                    slow.max_speed.to_bits(),
+                    "step {step}"
+                );
+                assert_eq!(fast.min_density.to_bits(), slow.min_density.to_bits());
+                assert_eq!(fast.max_density.to_bits(), slow.max_density.to_bits());
+                assert_eq!(fast.mass_deviation.to_bits(), slow.mass_deviation.to_bits());
+                assert!(fast.finite && fast.max_speed > 1e-2, "{fast:?}");
+                fluid.step(body);
+            }
+        }
+        check::<f32>();
+        check::<f64>();
     }
 
     fn compare<T: Real>(threads: usize, wall: WallRule, spans: &[(usize, usize)]) {
