@@ -47,7 +47,8 @@ struct Common {
     #[arg(long, value_name = "N")]
     resolution: Option<u32>,
     /// Accuracy preset of the capsim FMU: fast (resolution 8, Euler), balanced (12, RK4: the
-    /// FMU's defaults) or fine (24, RK4); shorthand for --set preset=1|2|3. Each preset's
+    /// FMU's defaults) or fine (16, RK4, u = 0.01: f_opt = 0.048 at A = 1, in the paper's
+    /// range, in about 45 min on 2 cores); shorthand for --set preset=1|2|3. Each preset's
     /// measured error and cost: docs/accuracy.md.
     #[arg(long, value_name = "NAME", value_parser = ["fast", "balanced", "fine"])]
     preset: Option<String>,
@@ -120,8 +121,13 @@ struct SearchArgs {
     #[arg(long, value_name = "N", default_value_t = 40)]
     max_refine: u64,
     /// Resolution of the scan (multi-fidelity; --resolution is used for the refinement).
-    #[arg(long, value_name = "N")]
+    #[arg(long, value_name = "N", conflicts_with = "scan_preset")]
     scan_resolution: Option<u32>,
+    /// Accuracy preset of the scan (multi-fidelity; --preset or the FMU's settings are used
+    /// for the refinement), e.g. --preset fine --scan-preset balanced: the paper's range at
+    /// about half the cost of --preset fine alone (docs/optimizer.md).
+    #[arg(long, value_name = "NAME", value_parser = ["fast", "balanced", "fine"])]
+    scan_preset: Option<String>,
 }
 
 #[derive(Args, Debug, Clone)]
@@ -206,12 +212,7 @@ fn setup(c: &Common) -> Result<Setup> {
         if c.resolution.is_some() {
             bail!("--preset {p} sets the resolution: drop --resolution or the preset");
         }
-        let n = match p.as_str() {
-            "fast" => 1.0,
-            "balanced" => 2.0,
-            _ => 3.0,
-        };
-        params.insert("preset".into(), n);
+        params.insert("preset".into(), preset_number(p));
     }
     let sim = FmuSimulator::new(fmu, &params, c.threshold, c.fmu_log)
         .with_context(|| format!("the FMU {} cannot be optimized", fmu_path.display()))?;
@@ -329,18 +330,43 @@ impl Table {
     }
 }
 
+/// The FMU's `preset` value of a preset name (1 = fast, 2 = balanced, 3 = fine).
+fn preset_number(name: &str) -> f64 {
+    match name {
+        "fast" => 1.0,
+        "balanced" => 2.0,
+        _ => 3.0,
+    }
+}
+
+/// The scan's parameters of a multi-fidelity search (None: the scan uses `params`):
+/// `params` with the scan's resolution (custom settings: a preset would override it) or with
+/// the scan's preset instead of the refinement's.
+fn multi_fidelity_scan(
+    params: &BTreeMap<String, f64>,
+    scan_resolution: Option<u32>,
+    scan_preset: Option<&str>,
+) -> Result<Option<BTreeMap<String, f64>>> {
+    let mut p = params.clone();
+    match (scan_resolution, scan_preset) {
+        (None, None) => return Ok(None),
+        (Some(_), Some(_)) => bail!("--scan-resolution and --scan-preset: give one of the two"),
+        (Some(r), None) => {
+            if p.remove("preset").is_some_and(|v| v != 0.0) {
+                bail!("--scan-resolution with --preset: the preset fixes the resolution; use --resolution N --scan-resolution M, or --scan-preset NAME");
+            }
+            p.insert("resolution".into(), r as f64);
+        }
+        (None, Some(name)) => {
+            p.insert("preset".into(), preset_number(name));
+        }
+    }
+    Ok(Some(p))
+}
+
 fn run_search(a: &SearchArgs) -> Result<()> {
     let s = setup(&a.common)?;
-    let mut scan_params = None;
-    if let Some(r) = a.scan_resolution {
-        let mut p = s.params.clone();
-        // A preset would override the scan's resolution: the scan runs custom settings.
-        if p.remove("preset").is_some_and(|v| v != 0.0) {
-            bail!("--scan-resolution with --preset: the preset fixes the resolution; use --resolution N --scan-resolution M instead");
-        }
-        p.insert("resolution".into(), r as f64);
-        scan_params = Some(p);
-    }
+    let scan_params = multi_fidelity_scan(&s.params, a.scan_resolution, a.scan_preset.as_deref())?;
     let cfg = SearchConfig {
         amplitude: a.amplitude,
         f_min: a.f_min,
@@ -391,6 +417,17 @@ fn run_search(a: &SearchArgs) -> Result<()> {
             .as_ref()
             .unwrap_or(&cfg.params)
             .get("resolution")
+            .copied()
+            .into(),
+    );
+    // The FMU's preset of the refinement and of the scan (0 or absent: custom settings).
+    obj.insert("preset".into(), cfg.params.get("preset").copied().into());
+    obj.insert(
+        "scan_preset".into(),
+        cfg.scan_params
+            .as_ref()
+            .unwrap_or(&cfg.params)
+            .get("preset")
             .copied()
             .into(),
     );
@@ -523,5 +560,36 @@ fn main() {
     if let Err(e) = r {
         eprintln!("capsim-opt: error: {e:#}");
         std::process::exit(1);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn multi_fidelity_scan_parameters() {
+        let fine: BTreeMap<String, f64> = [("preset".to_string(), 3.0), ("Ca".to_string(), 1.2)]
+            .into_iter()
+            .collect();
+        // No multi-fidelity: the scan uses the refinement's parameters.
+        assert_eq!(multi_fidelity_scan(&fine, None, None).unwrap(), None);
+        // A scan preset replaces the refinement's preset and keeps the rest.
+        let scan = multi_fidelity_scan(&fine, None, Some("balanced"))
+            .unwrap()
+            .unwrap();
+        assert_eq!(scan.get("preset"), Some(&2.0));
+        assert_eq!(scan.get("Ca"), Some(&1.2));
+        // A scan resolution cannot go with a preset (the preset would override it) ...
+        let err = multi_fidelity_scan(&fine, Some(8), None).unwrap_err();
+        assert!(err.to_string().contains("--scan-preset"), "{err}");
+        // ... but goes with custom settings.
+        let custom: BTreeMap<String, f64> =
+            [("resolution".to_string(), 16.0)].into_iter().collect();
+        let scan = multi_fidelity_scan(&custom, Some(12), None)
+            .unwrap()
+            .unwrap();
+        assert_eq!(scan.get("resolution"), Some(&12.0));
+        assert!(multi_fidelity_scan(&custom, Some(12), Some("fast")).is_err());
     }
 }
