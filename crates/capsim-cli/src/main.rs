@@ -89,7 +89,8 @@ enum Command {
 enum StudyKind {
     /// Speed against error of every accuracy knob (resolution, u, f32/f64, Euler/RK4,
     /// kernel, mesh level, indicator interval): writes DIR/accuracy.md, accuracy.json and
-    /// accuracy-pareto.svg. About 30 min on 2 cores.
+    /// accuracy-pareto.svg. About 35 min on 2 cores (the fine-preset runs added in session
+    /// 7 take about 4 of them).
     Accuracy {
         /// Output directory.
         #[arg(long, default_value = "docs")]
