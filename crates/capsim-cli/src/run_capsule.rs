@@ -125,6 +125,7 @@ fn base_params(scene: &Scene, c: &CapsuleSection) -> CapsuleParams {
         mesh_level: c.mesh_level,
         migration_threshold: c.migration_threshold,
         integrator: c.integrator,
+        kernel: c.kernel,
         wall_interpolation: c.wall_interpolation,
         wall_repulsion_range: c.wall_repulsion_range,
         wall_repulsion_strength: c.wall_repulsion_strength,

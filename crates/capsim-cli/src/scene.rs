@@ -229,6 +229,10 @@ pub struct CapsuleSection {
     /// Marker integrator: "rk4-linear" (default: the paper's RK4 on the field linearized
     /// about each marker, one interpolation per step), "rk4" (four interpolations) or "euler".
     pub integrator: capsim_ibm::Integrator,
+    /// Immersed-boundary kernel: "peskin4" (default, the paper's), "roma3" or "hat2". Roma's
+    /// 3-point kernel at resolution 12 gives the near-axis lift of Peskin's at 24
+    /// (docs/accuracy.md, session 7).
+    pub kernel: capsim_ibm::Kernel,
     /// Range of the wall repulsion on membrane nodes (Δx; 0 = off).
     pub wall_repulsion_range: f64,
     /// Strength of the wall repulsion (units of Gs·Δx).
@@ -249,6 +253,7 @@ impl Default for CapsuleSection {
             mesh_level: p.mesh_level,
             migration_threshold: p.migration_threshold,
             integrator: p.integrator,
+            kernel: p.kernel,
             wall_interpolation: p.wall_interpolation,
             wall_repulsion_range: p.wall_repulsion_range,
             wall_repulsion_strength: p.wall_repulsion_strength,
@@ -779,6 +784,18 @@ mod tests {
         // Wo² = π f* Re / 4.
         let wo = p.womersley.unwrap();
         assert!((wo * wo - std::f64::consts::PI * 0.01 * 0.2 / 4.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn capsule_kernel_is_a_scene_key() {
+        assert_eq!(
+            Scene::default().capsule.unwrap_or_default().kernel,
+            capsim_ibm::Kernel::Peskin4
+        );
+        let s = Scene::parse("[capsule]\nkernel = \"roma3\"\n", "t").unwrap();
+        assert_eq!(s.capsule.unwrap().kernel, capsim_ibm::Kernel::Roma3);
+        let e = Scene::parse("[capsule]\nkernel = \"roma4\"\n", "t").unwrap_err();
+        assert!(e.to_string().contains("roma4"), "{e}");
     }
 
     #[test]
