@@ -85,6 +85,8 @@ pub mod vr {
     pub const PRESET: u32 = 5;
     /// Integer: wall rule of the lattice (1 bouzidi, 2 halfway, 3 cli, 4 cli-plain).
     pub const WALL_RULE: u32 = 6;
+    /// Integer: immersed-boundary kernel (1 peskin4, 2 roma3, 3 hat2).
+    pub const KERNEL: u32 = 7;
     /// Boolean: migrated (output).
     pub const MIGRATED: u32 = 0;
     /// Boolean: f64 populations.
@@ -126,7 +128,7 @@ const fn default_params() -> CapsuleParams {
 }
 
 /// The variable table (XML order).
-pub static VARIABLES: [Variable; 32] = [
+pub static VARIABLES: [Variable; 33] = [
     Variable::real("amplitude", vr::AMPLITUDE, Input, Continuous, D.amplitude,
         "Pulsation amplitude A = grad p_amp / grad p0 (dimensionless); may change mid-run, the phase stays continuous")
         .unit("1").range(0.0, 10.0),
@@ -192,6 +194,9 @@ pub static VARIABLES: [Variable; 32] = [
     Variable::integer("wall_rule", vr::WALL_RULE, Parameter, Fixed, 1,
         "Tube-wall rule of the lattice: 1 = bouzidi (interpolated bounce-back, the default), 2 = halfway bounce-back (robust when the membrane comes within about 2 lattice spacings of the wall: the paper's start r0/R = 0.55 needs it, with lattice_velocity <= 0.01 at resolution 12), 3 = cli, 4 = cli-plain (docs/fluid.md, docs/coupling.md)")
         .range(1.0, 4.0),
+    Variable::integer("kernel", vr::KERNEL, Parameter, Fixed, 1,
+        "Immersed-boundary kernel: 1 = Peskin 4-point (the paper's, the default), 2 = Roma 3-point (at resolution 12 it gives the near-axis lift rate of Peskin's at resolution 24, and T* = 12.85 at lattice_velocity = 0.01 against 10.80: docs/accuracy.md), 3 = 2-point hat (blows up in the default scene); presets keep it")
+        .range(1.0, 3.0),
     Variable::boolean("migrated", vr::MIGRATED, Output, Discrete, false,
         "True once r/R has fallen to migration_threshold"),
     Variable::boolean("double_precision", vr::DOUBLE_PRECISION, Parameter, Fixed, false,
@@ -317,6 +322,17 @@ pub fn wall_rule_of(code: i32) -> capsim_capsule::WallRule {
     }
 }
 
+/// The immersed-boundary kernel for the `kernel` parameter (its range, 1–3, is checked by
+/// the export layer before a value is accepted; anything else maps to the default).
+pub fn kernel_of(code: i32) -> capsim_capsule::Kernel {
+    use capsim_capsule::Kernel;
+    match code {
+        2 => Kernel::Roma3,
+        3 => Kernel::Hat2,
+        _ => Kernel::Peskin4,
+    }
+}
+
 fn custom_params(values: &Values) -> CapsuleParams {
     CapsuleParams {
         resolution: values.integer(vr::RESOLUTION) as f64,
@@ -341,6 +357,7 @@ fn custom_params(values: &Values) -> CapsuleParams {
         indicator_interval: values.integer(vr::INDICATOR_INTERVAL) as u32,
         threads: values.integer(vr::THREADS).max(1) as usize,
         wall: wall_rule_of(values.integer(vr::WALL_RULE)),
+        kernel: kernel_of(values.integer(vr::KERNEL)),
         ..D
     }
 }

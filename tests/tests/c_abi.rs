@@ -373,6 +373,14 @@ fn value_references_and_bad_values() {
     tiny(&mut i);
     i.set_integer("wall_rule", 2).unwrap();
     i.reset().unwrap();
+    // kernel codes 1–3 only.
+    tiny(&mut i);
+    assert!(i.set_integer("kernel", 0).is_err());
+    assert!(i.set_integer("kernel", 4).is_err());
+    i.reset().unwrap();
+    tiny(&mut i);
+    i.set_integer("kernel", 2).unwrap();
+    i.reset().unwrap();
     // Inputs never set: the XML start values.
     tiny(&mut i);
     i.initialize(0.0, None).unwrap();
