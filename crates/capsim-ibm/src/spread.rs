@@ -157,9 +157,9 @@ impl SpreadBox {
         let ey = self.frame.extent[1];
         let width = st.width;
         let full_row: f64 = st.w[0][..width].iter().fold(0.0, |a, &w| a + w);
-        // The valid x of a support are consecutive from `i0` (x is bounded, never periodic).
-        let i0 = (0..width).find(|&i| l[0][i] != OUTSIDE);
-        let all_x = i0 == Some(0) && l[0][width - 1] != OUTSIDE;
+        // The valid x of a support are consecutive (x is bounded, never periodic): all are
+        // inside when the first and the last are.
+        let all_x = l[0][0] != OUTSIDE && l[0][width - 1] != OUTSIDE;
         let (word, shift) = (l[0][0] / 64, l[0][0] % 64);
         let bits = (1u64 << width) - 1;
         let mut s = 0.0;

@@ -110,6 +110,28 @@ pub struct FieldStats {
     pub finite: bool,
 }
 
+impl FieldStats {
+    /// The statistics of no node (the identity of the merge).
+    pub const EMPTY: FieldStats = FieldStats {
+        max_speed: 0.0,
+        min_density: f64::INFINITY,
+        max_density: f64::NEG_INFINITY,
+        mass_deviation: 0.0,
+        finite: true,
+    };
+
+    /// Adds one node of density `rho` and velocity `u`.
+    #[inline]
+    pub fn add_node(&mut self, rho: f64, u: [f64; 3]) {
+        let sp = (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt();
+        self.finite &= rho.is_finite() && sp.is_finite();
+        self.max_speed = self.max_speed.max(sp);
+        self.min_density = self.min_density.min(rho);
+        self.max_density = self.max_density.max(rho);
+        self.mass_deviation += rho - 1.0;
+    }
+}
+
 /// Lattice speed above which the solver stops: |u| = 0.3 is Mach 0.52, far outside the
 /// weakly compressible regime; a healthy run at the accepted u ≤ 0.1 never gets there.
 pub const DIVERGENCE_SPEED: f64 = 0.3;
@@ -615,13 +637,7 @@ impl<T: Real> Fluid<T> {
     /// swept row by row (see the comment inside).
     pub fn stats(&self, force: [f64; 3]) -> FieldStats {
         let geom = &self.geom;
-        let id = FieldStats {
-            max_speed: 0.0,
-            min_density: f64::INFINITY,
-            max_density: f64::NEG_INFINITY,
-            mass_deviation: 0.0,
-            finite: true,
-        };
+        let id = FieldStats::EMPTY;
         let slot = geom.box_nodes();
         let (f, odd) = (&self.f, self.odd);
         // Per row, in chunks of up to STATS_CHUNK nodes: one pass per population over
@@ -656,13 +672,8 @@ impl<T: Real> Fluid<T> {
                 for (k, sum) in sums[..len].iter().enumerate() {
                     let force = self.total_force(n0 + k, force);
                     let rho = 1.0 + sum[0];
-                    let u: [f64; 3] = std::array::from_fn(|a| (sum[1 + a] + 0.5 * force[a]) / rho);
-                    let sp = (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt();
-                    s.finite &= rho.is_finite() && sp.is_finite();
-                    s.max_speed = s.max_speed.max(sp);
-                    s.min_density = s.min_density.min(rho);
-                    s.max_density = s.max_density.max(rho);
-                    s.mass_deviation += rho - 1.0;
+                    let u = std::array::from_fn(|a| (sum[1 + a] + 0.5 * force[a]) / rho);
+                    s.add_node(rho, u);
                 }
                 x0 += len;
             }
@@ -1283,23 +1294,12 @@ mod tests {
     /// The node-by-node statistics of the original `Fluid::stats` (the reference).
     fn stats_node_by_node<T: Real>(fluid: &Fluid<T>, force: [f64; 3]) -> FieldStats {
         let geom = fluid.geometry();
-        let mut s = FieldStats {
-            max_speed: 0.0,
-            min_density: f64::INFINITY,
-            max_density: f64::NEG_INFINITY,
-            mass_deviation: 0.0,
-            finite: true,
-        };
+        let mut s = FieldStats::EMPTY;
         for row in &geom.rows {
             for x in row.x0..row.x1 {
                 let n = geom.index(x, row.y, row.z);
                 let (rho, u) = fluid.density_velocity(n, fluid.total_force(n, force));
-                let sp = (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt();
-                s.finite &= rho.is_finite() && sp.is_finite();
-                s.max_speed = s.max_speed.max(sp);
-                s.min_density = s.min_density.min(rho);
-                s.max_density = s.max_density.max(rho);
-                s.mass_deviation += rho - 1.0;
+                s.add_node(rho, u);
             }
         }
         s
