@@ -264,14 +264,26 @@ impl<'a> Evaluator<'a> {
     }
 
     /// The steady baseline T*_steady (A = 0; f* is irrelevant then and set to
-    /// `frequency`, a value the model accepts).
+    /// `frequency`, a value the model accepts), run with the serial phases' threads.
     pub fn baseline(
         &self,
         params: &BTreeMap<String, f64>,
         frequency: f64,
         t_max: f64,
     ) -> Result<f64, SearchError> {
-        let (out, wall_s, cached) = self.run(0.0, frequency, params, t_max, self.serial_threads);
+        self.baseline_with_threads(params, frequency, t_max, self.serial_threads)
+    }
+
+    /// [`Evaluator::baseline`] with `threads` solver threads (`None`: the model's default, as
+    /// in the parallel scan).
+    pub fn baseline_with_threads(
+        &self,
+        params: &BTreeMap<String, f64>,
+        frequency: f64,
+        t_max: f64,
+        threads: Option<usize>,
+    ) -> Result<f64, SearchError> {
+        let (out, wall_s, cached) = self.run(0.0, frequency, params, t_max, threads);
         let (migration_time, status, reason, path_length) = match &out {
             Ok(r) => match r.migration_time {
                 Some(t) if t.is_finite() && t > 0.0 => {
@@ -476,8 +488,19 @@ impl RunSettings {
         eval: &Evaluator<'_>,
         params: &BTreeMap<String, f64>,
     ) -> Result<Fidelity, SearchError> {
+        self.fidelity_with_threads(eval, params, eval.serial_threads)
+    }
+
+    /// [`RunSettings::fidelity`] with the baseline run on `threads` solver threads.
+    pub fn fidelity_with_threads(
+        &self,
+        eval: &Evaluator<'_>,
+        params: &BTreeMap<String, f64>,
+        threads: Option<usize>,
+    ) -> Result<Fidelity, SearchError> {
         let t_base = self.t_max.unwrap_or(self.t_max_cap);
-        let t_steady = eval.baseline(params, self.baseline_frequency, t_base)?;
+        let t_steady =
+            eval.baseline_with_threads(params, self.baseline_frequency, t_base, threads)?;
         let t_max = self
             .t_max
             .unwrap_or((self.t_max_factor * t_steady).min(self.t_max_cap));
@@ -676,23 +699,66 @@ impl SearchConfig {
     }
 }
 
+/// One job of a multi-fidelity scan's pool.
+enum ScanJob {
+    /// The refinement's baseline.
+    Baseline(Result<Fidelity, SearchError>),
+    /// One scan point.
+    Point(Evaluation),
+}
+
 /// Run the whole search: baseline(s), scan in parallel, Brent in the best bracket.
+///
+/// With a separate scan fidelity and more than one job, the refinement's baseline runs
+/// beside the scan, as one job of its pool (it is not needed before Brent starts).
 pub fn search(eval: &Evaluator<'_>, cfg: &SearchConfig) -> Result<SearchResult, SearchError> {
     cfg.check()?;
     let start = Instant::now();
     let sims_before = eval.simulations();
     let evals_before = eval.evaluations().len();
 
-    let refine = cfg.run.fidelity(eval, &cfg.params)?;
-    let scan = match &cfg.scan_params {
-        Some(p) if *p != cfg.params => cfg.run.fidelity(eval, p)?,
-        _ => refine.clone(),
-    };
-
     let xs = linspace(cfg.f_min.log10(), cfg.f_max.log10(), cfg.scan_points);
-    let scanned = parallel_map(cfg.run.jobs, &xs, |&x| {
-        eval.evaluate(Phase::Scan, cfg.amplitude, 10f64.powf(x), &scan)
-    });
+    let (refine, scan, scanned) = match &cfg.scan_params {
+        Some(p) if *p != cfg.params && cfg.run.jobs > 1 => {
+            // Multi-fidelity with parallel jobs: the refinement's baseline (the longest
+            // run of the search) does not need the scan, so it runs as the first job of
+            // the scan's pool instead of before it, with the scan's threads per job. The
+            // scan's own baseline runs first: its points need its T*_steady.
+            let scan = cfg.run.fidelity(eval, p)?;
+            let jobs: Vec<Option<f64>> = std::iter::once(None)
+                .chain(xs.iter().map(|&x| Some(x)))
+                .collect();
+            let mut out = parallel_map(cfg.run.jobs, &jobs, |job| match job {
+                None => ScanJob::Baseline(cfg.run.fidelity_with_threads(eval, &cfg.params, None)),
+                Some(x) => {
+                    ScanJob::Point(eval.evaluate(Phase::Scan, cfg.amplitude, 10f64.powf(*x), &scan))
+                }
+            })
+            .into_iter();
+            let refine = match out.next() {
+                Some(ScanJob::Baseline(r)) => r?,
+                _ => unreachable!("the first job is the refinement's baseline"),
+            };
+            let scanned = out
+                .map(|j| match j {
+                    ScanJob::Point(e) => e,
+                    ScanJob::Baseline(_) => unreachable!("one baseline job"),
+                })
+                .collect::<Vec<_>>();
+            (refine, scan, scanned)
+        }
+        _ => {
+            let refine = cfg.run.fidelity(eval, &cfg.params)?;
+            let scan = match &cfg.scan_params {
+                Some(p) if *p != cfg.params => cfg.run.fidelity(eval, p)?,
+                _ => refine.clone(),
+            };
+            let scanned = parallel_map(cfg.run.jobs, &xs, |&x| {
+                eval.evaluate(Phase::Scan, cfg.amplitude, 10f64.powf(x), &scan)
+            });
+            (refine, scan, scanned)
+        }
+    };
     if scanned.iter().all(|e| e.status != EvalStatus::Ok) {
         return Err(SearchError::AllFailed {
             reasons: scanned

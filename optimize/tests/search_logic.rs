@@ -322,18 +322,7 @@ fn the_scan_is_the_same_with_one_or_two_jobs() {
 fn multi_fidelity_scans_coarse_and_refines_fine() {
     // The coarse model's minimum is off by 0.15 decades (less than half the scan spacing,
     // 0.34); the fine one's is at −2.
-    let sim = FnSimulator::new("mf", |req: &SimRequest| {
-        let res = req.params.get("resolution").copied().unwrap_or(12.0);
-        let shift = if res < 12.0 { 0.15 } else { 0.0 };
-        let x = req.frequency.log10();
-        let k = 1.0 + req.amplitude * 0.8 * (-((x + 2.0 - shift) / 0.5).powi(2)).exp();
-        let t = (res / 4.0) / k;
-        Ok(SimResult {
-            migration_time: Some(t),
-            path_length: None,
-            peak_d12: None,
-        })
-    });
+    let sim = FnSimulator::new("mf", two_fidelities);
     let mut fine = BTreeMap::new();
     fine.insert("resolution".to_string(), 12.0);
     let mut coarse = BTreeMap::new();
@@ -356,6 +345,85 @@ fn multi_fidelity_scans_coarse_and_refines_fine() {
     assert_eq!(baselines, 2);
     // The coarse scan's bracket contains the fine minimum, so Brent finds it.
     assert!((r.log10_f_opt + 2.0).abs() <= 0.02, "{}", r.log10_f_opt);
+}
+
+/// The multi-fidelity test model: the coarse minimum is 0.15 decades off the fine one.
+fn two_fidelities(req: &SimRequest) -> Result<SimResult, SimFailure> {
+    let res = req.params.get("resolution").copied().unwrap_or(12.0);
+    let shift = if res < 12.0 { 0.15 } else { 0.0 };
+    let x = req.frequency.log10();
+    let k = 1.0 + req.amplitude * 0.8 * (-((x + 2.0 - shift) / 0.5).powi(2)).exp();
+    Ok(SimResult {
+        migration_time: Some((res / 4.0) / k),
+        path_length: None,
+        peak_d12: None,
+    })
+}
+
+#[test]
+fn with_two_jobs_the_fine_baseline_runs_beside_the_coarse_scan() {
+    // Each call is logged as (fine?, A, threads asked for), in the order the calls start.
+    let log = std::sync::Mutex::new(Vec::new());
+    let sim = FnSimulator::new("mf", |req: &SimRequest| {
+        let fine = req.params.get("resolution") == Some(&12.0);
+        log.lock().unwrap().push((fine, req.amplitude, req.threads));
+        two_fidelities(req)
+    });
+    let params = |r: f64| BTreeMap::from([("resolution".to_string(), r)]);
+    let cfg = |jobs: usize| SearchConfig {
+        params: params(12.0),
+        scan_params: Some(params(6.0)),
+        run: RunSettings {
+            jobs,
+            ..RunSettings::default()
+        },
+        ..SearchConfig::default()
+    };
+    let mut results = Vec::new();
+    for jobs in [1, 2] {
+        log.lock().unwrap().clear();
+        let cache = Cache::in_memory();
+        let eval = Evaluator::new(&sim, &cache, 0.05).with_serial_threads(Some(2));
+        results.push(search(&eval, &cfg(jobs)).unwrap());
+        let calls = log.lock().unwrap().clone();
+        let fine_baseline = calls
+            .iter()
+            .position(|&(fine, a, _)| fine && a == 0.0)
+            .expect("a fine baseline");
+        let coarse_baseline = calls
+            .iter()
+            .position(|&(fine, a, _)| !fine && a == 0.0)
+            .expect("a coarse baseline");
+        let first_scan = calls
+            .iter()
+            .position(|&(fine, a, _)| !fine && a > 0.0)
+            .expect("scan points");
+        if jobs == 1 {
+            // One job: the fine baseline first, on the serial phases' threads.
+            assert_eq!(fine_baseline, 0, "{calls:?}");
+            assert_eq!(calls[fine_baseline].2, Some(2));
+        } else {
+            // Two jobs: the coarse baseline, then the fine one as a job of the scan's pool
+            // (the model's default threads, as the scan points), before the scan ends.
+            assert_eq!(coarse_baseline, 0, "{calls:?}");
+            assert!(fine_baseline < first_scan + 2, "{calls:?}");
+            assert_eq!(calls[fine_baseline].2, None);
+        }
+        // Brent's runs come after the whole scan, at the fine fidelity, serial threads.
+        let last_scan = calls
+            .iter()
+            .rposition(|&(fine, a, _)| !fine && a > 0.0)
+            .unwrap();
+        assert!(calls[last_scan + 1..]
+            .iter()
+            .all(|&(fine, a, t)| fine && a > 0.0 && t == Some(2)));
+    }
+    // The same answer either way.
+    assert_eq!(results[0].f_opt, results[1].f_opt);
+    assert_eq!(results[0].refine, results[1].refine);
+    assert_eq!(results[0].scan, results[1].scan);
+    assert_eq!(results[0].evaluations, results[1].evaluations);
+    assert!((results[1].log10_f_opt + 2.0).abs() <= 0.02);
 }
 
 #[test]
