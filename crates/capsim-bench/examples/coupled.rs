@@ -23,14 +23,15 @@ fn main() {
         sim.step().expect("step");
     }
     let p = sim.phase_times();
-    let n = p.overlapped_steps.max(1) as f64;
+    let n = (p.overlapped_steps + p.held_first_steps).max(1) as f64;
     let ms = |x: f64| 1e3 * x / n;
     let s = p.split;
     println!(
-        "split steps {}: held {:.2}, node evaluation {:.2}, concurrent {:.2} (rest sweep {:.2}, \
+        "split steps {} (held-first {}): held {:.2}, node evaluation {:.2}, concurrent {:.2} (rest sweep {:.2}, \
          coupling {:.2}) ms; coupling busy: interpolate+move {:.2}, volume {:.2}, membrane {:.2}, \
          spread {:.2}",
         p.overlapped_steps,
+        p.held_first_steps,
         ms(s.held_s),
         ms(s.after_held_s),
         ms(s.concurrent_s),

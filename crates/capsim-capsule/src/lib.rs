@@ -124,8 +124,12 @@ pub struct PhaseTimes {
     pub hidden: f64,
     /// Steps taken as split steps.
     pub overlapped_steps: u64,
+    /// One-thread steps taken in the split order without overlap (held planes first, the
+    /// others with the uniform-force kernel; [`CapsuleInTube::step`]).
+    pub held_first_steps: u64,
     /// The split steps' own phases, summed (held sweep, node evaluation, concurrent phase,
-    /// and inside it the rest sweep and the coupling work).
+    /// and inside it the rest sweep and the coupling work), over the overlapped and the
+    /// held-first steps.
     pub split: capsim_lattice::OverlapTimes,
 }
 
@@ -849,8 +853,8 @@ impl<T: Real> CapsuleInTube<T> {
         self.times
     }
 
-    /// Take split steps when the fluid has more than one thread (default: yes, unless the
-    /// environment sets `CAPSIM_OVERLAP=0`). Either way gives the same values bit for bit;
+    /// Take split steps (default: yes, unless the environment sets `CAPSIM_OVERLAP=0`; with
+    /// one thread the split phases run in sequence). Either way gives the same values bit for bit;
     /// this only changes the speed (benchmarks compare both in one run).
     pub fn set_overlap(&mut self, on: bool) {
         self.overlap = on;
@@ -936,7 +940,9 @@ impl<T: Real> CapsuleInTube<T> {
     /// With more than one thread, the step is split (`Fluid::step_overlapped`): the planes
     /// around the capsule's kernel support are swept first, the node velocities there are
     /// evaluated, and the markers move, the membrane forces are computed and spread while
-    /// the other planes are swept. Same values as the plain order, bit for bit (test
+    /// the other planes are swept. With one thread the same phases run in sequence, so the
+    /// planes away from the capsule take the kernel without the force field (session 8).
+    /// Same values as the plain order, bit for bit (test
     /// `split_steps_are_bit_identical_to_plain_steps`); `CAPSIM_OVERLAP=0`
     /// switches it off.
     pub fn step(&mut self) -> Result<(), CapsuleError> {
@@ -945,14 +951,13 @@ impl<T: Real> CapsuleInTube<T> {
         // The held planes: the support of X^n (where the field is non-zero and the markers
         // read the fluid), plus one plane on each side (a node's populations come from at
         // most one plane away).
-        let held =
-            (self.overlap && self.params.threads > 1 && self.params.integrator.reads_fluid_once())
-                .then(|| support_planes(self.ibm.kernel, &self.geom, &self.positions))
-                .flatten()
-                .map(|(first, count)| PlaneSpan {
-                    start: (first + self.geom.nz - 1) % self.geom.nz,
-                    len: count + 2,
-                });
+        let held = (self.overlap && self.params.integrator.reads_fluid_once())
+            .then(|| support_planes(self.ibm.kernel, &self.geom, &self.positions))
+            .flatten()
+            .map(|(first, count)| PlaneSpan {
+                start: (first + self.geom.nz - 1) % self.geom.nz,
+                len: count + 2,
+            });
         if held.is_some() {
             // The coupling of a split step runs at the new time.
             self.forcing.advance(1.0);
@@ -1006,7 +1011,18 @@ impl<T: Real> CapsuleInTube<T> {
                 acc.work_s += t.work_s;
                 acc.overlapped = true;
             } else {
-                self.times.fluid += t.held_s;
+                // One thread: the held and the rest sweep in sequence (rest_s is zero when
+                // the step fell back to the plain order).
+                self.times.fluid += t.held_s + t.rest_s;
+                if t.rest_s > 0.0 {
+                    self.times.held_first_steps += 1;
+                    let acc = &mut self.times.split;
+                    acc.held_s += t.held_s;
+                    acc.after_held_s += t.after_held_s;
+                    acc.concurrent_s += t.concurrent_s;
+                    acc.rest_s += t.rest_s;
+                    acc.work_s += t.work_s;
+                }
             }
             work.result
         } else {

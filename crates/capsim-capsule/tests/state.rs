@@ -70,8 +70,9 @@ fn state_of_another_scene_is_refused() {
 }
 
 /// The split step (coupling beside the sweep of the planes away from the capsule, two
-/// threads) gives the plain step's run bit for bit, while the capsule drifts along the tube
-/// (the held planes move with it) and across the periodic seam, with and without a
+/// threads) and its one-thread sequential form (held planes first, the others without the
+/// force field) give the plain step's run bit for bit, while the capsule drifts along the
+/// tube (the held planes move with it) and across the periodic seam, with and without a
 /// viscosity contrast.
 #[test]
 fn split_steps_are_bit_identical_to_plain_steps() {
@@ -81,10 +82,12 @@ fn split_steps_are_bit_identical_to_plain_steps() {
             ..tiny(lambda, threads)
         };
         let mut plain = CapsuleInTube::<f32>::new(p(1)).unwrap();
+        plain.set_overlap(false);
+        let mut sequential = CapsuleInTube::<f32>::new(p(1)).unwrap();
         let mut split = CapsuleInTube::<f32>::new(p(2)).unwrap();
         // Start on the periodic seam: the held planes wrap around z = 0.
         let nz = 24.0;
-        for sim in [&mut plain, &mut split] {
+        for sim in [&mut plain, &mut sequential, &mut split] {
             let mut state = sim.save_state();
             for x in state.positions.iter_mut() {
                 x.z -= 0.5 * nz - 0.3;
@@ -94,16 +97,21 @@ fn split_steps_are_bit_identical_to_plain_steps() {
         let z0 = split.positions()[0].z;
         for _ in 0..6 {
             run(&mut plain, 50);
+            run(&mut sequential, 50);
             run(&mut split, 50);
-            assert_eq!(
-                bits(&plain),
-                bits(&split),
-                "λ = {lambda}, step {}",
-                plain.steps()
-            );
+            let step = plain.steps();
+            assert_eq!(bits(&plain), bits(&split), "λ = {lambda}, step {step}");
+            assert_eq!(bits(&plain), bits(&sequential), "λ = {lambda}, step {step}");
         }
         assert_eq!(split.phase_times().overlapped_steps, 300, "λ = {lambda}");
+        assert_eq!(
+            sequential.phase_times().held_first_steps,
+            300,
+            "λ = {lambda}"
+        );
+        assert_eq!(sequential.phase_times().overlapped_steps, 0);
         assert_eq!(plain.phase_times().overlapped_steps, 0);
+        assert_eq!(plain.phase_times().held_first_steps, 0);
         // The capsule moved along the tube, so the held planes changed.
         assert!((split.positions()[0].z - z0).abs() > 1.0, "λ = {lambda}");
     }

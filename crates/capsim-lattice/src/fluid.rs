@@ -440,10 +440,10 @@ impl<T: Real> Fluid<T> {
     /// Each population location is read and written by one node per step whatever the
     /// order of the nodes (AA pattern), every node takes the operations of [`Fluid::step`]
     /// and every node's wall links are applied together in the same order, so the result is
-    /// the one of `step` bit for bit (up to the sign of zero forces outside `held`). Falls
-    /// back to `step` followed by the two calls when there is no pool (one thread) or when
-    /// `held` leaves fewer than two planes on either side of the split (then nothing
-    /// overlaps). Allocation-free.
+    /// the one of `step` bit for bit (up to the sign of zero forces outside `held`). With no
+    /// pool (one thread) the phases run in sequence, the concurrent work after the other
+    /// planes' sweep. Falls back to `step` followed by the two calls when `held` leaves fewer
+    /// than two planes on either side of the split (then nothing overlaps). Allocation-free.
     pub fn step_overlapped(
         &mut self,
         body_force: [f64; 3],
@@ -452,7 +452,10 @@ impl<T: Real> Fluid<T> {
     ) -> OverlapTimes {
         let t0 = std::time::Instant::now();
         let nz = self.geom.nz;
-        let fits = self.pool.is_some() && held.start < nz && held.len >= 2 && held.len + 2 <= nz;
+        let fits = held.start < nz && held.len >= 2 && held.len + 2 <= nz;
+        if fits && self.pool.is_none() {
+            return self.step_held_first(body_force, held, work, t0);
+        }
         if !fits {
             self.step(body_force);
             // The work runs on this instance's pool (if any), as it would inside a split step.
@@ -526,6 +529,60 @@ impl<T: Real> Fluid<T> {
                 overlapped: true,
             }
         });
+        if let Some(acc) = self.timing.as_mut() {
+            acc.sweep_s += times.held_s + times.rest_s;
+            acc.total_s += t0.elapsed().as_secs_f64();
+            acc.steps += 1;
+        }
+        times
+    }
+
+    /// [`Fluid::step_overlapped`] on one thread: the same three phases in sequence (held
+    /// planes with the force field, `after_held`, the other planes with the uniform-force
+    /// kernel, then `concurrent`). Nothing overlaps, but the planes outside `held` skip
+    /// the force field's loads (the field is zero there, the caller's contract), and
+    /// `after_held` reads planes the sweep has just written. Bit-identical to `step`
+    /// followed by the two calls, as the split step is.
+    fn step_held_first(
+        &mut self,
+        body_force: [f64; 3],
+        held: PlaneSpan,
+        work: &mut dyn Overlap<T>,
+        t0: std::time::Instant,
+    ) -> OverlapTimes {
+        let nz = self.geom.nz;
+        self.split.plan(held, nz, 1);
+        let odd = self.odd;
+        let ptr = SyncPtr(self.f.as_mut_ptr());
+        {
+            let ctx = self.step_ctx(ptr, body_force, odd);
+            ctx.sweep(&self.split.held);
+            ctx.deferred(&self.split.deferred_held);
+        }
+        let t1 = std::time::Instant::now();
+        self.odd = !odd;
+        self.steps += 1;
+        work.after_held(self);
+        let t2 = std::time::Instant::now();
+        let mut field = self.force_field.take();
+        let ptr = SyncPtr(self.f.as_mut_ptr());
+        {
+            let ctx = self.step_ctx(ptr, body_force, odd);
+            ctx.sweep(&self.split.rest);
+            ctx.deferred(&self.split.deferred_rest);
+        }
+        let t3 = std::time::Instant::now();
+        work.concurrent(field.as_mut());
+        self.force_field = field;
+        let t4 = std::time::Instant::now();
+        let times = OverlapTimes {
+            held_s: (t1 - t0).as_secs_f64(),
+            after_held_s: (t2 - t1).as_secs_f64(),
+            concurrent_s: (t4 - t2).as_secs_f64(),
+            rest_s: (t3 - t2).as_secs_f64(),
+            work_s: (t4 - t3).as_secs_f64(),
+            overlapped: false,
+        };
         if let Some(acc) = self.timing.as_mut() {
             acc.sweep_s += times.held_s + times.rest_s;
             acc.total_s += t0.elapsed().as_secs_f64();
@@ -1017,11 +1074,12 @@ pub struct OverlapTimes {
     /// The concurrent phase: the longer of the two sides, plus the hand-offs.
     pub concurrent_s: f64,
     /// The sweep of the other planes and the remaining wall links (inside the concurrent
-    /// phase; 0 when not overlapped).
+    /// phase; 0 for the fallback, which sweeps everything in `held_s`).
     pub rest_s: f64,
     /// [`Overlap::concurrent`] (inside the concurrent phase when overlapped).
     pub work_s: f64,
-    /// Whether the step was split (false: the fallback of `step_overlapped`).
+    /// Whether the step was split with the work beside the sweep (false: one thread, or
+    /// the fallback of `step_overlapped`).
     pub overlapped: bool,
 }
 
@@ -1072,10 +1130,12 @@ impl SplitPlan {
         for p in hp.iter().filter(|p| !p.is_empty()) {
             split_planes(p.clone(), (threads * p.len()).div_ceil(ht), &mut self.held);
         }
+        // One thread: one chunk per piece (every chunk edge is a deferred, cold plane).
+        let rest_parts = if threads == 1 { 1 } else { 4 * threads };
         for p in rp.iter().filter(|p| !p.is_empty()) {
             split_planes(
                 p.clone(),
-                (4 * threads * p.len()).div_ceil(rt),
+                (rest_parts * p.len()).div_ceil(rt),
                 &mut self.rest,
             );
         }
@@ -1373,8 +1433,12 @@ mod tests {
             for step in 0..4 {
                 plain.step(body);
                 let times = split.step_overlapped(body, PlaneSpan { start, len }, &mut probe);
-                let splits = threads > 1 && len + 2 <= nz;
-                assert_eq!(times.overlapped, splits, "span {start}+{len}");
+                let fits = len + 2 <= nz;
+                assert_eq!(times.overlapped, threads > 1 && fits, "span {start}+{len}");
+                // One thread: the rest sweep is a phase of its own when the span fits.
+                if threads == 1 {
+                    assert_eq!(times.rest_s > 0.0, fits, "span {start}+{len}");
+                }
                 assert!(probe.got_field);
                 for (k, &n) in interior.iter().enumerate() {
                     let f = plain.total_force(n, body);
@@ -1403,8 +1467,9 @@ mod tests {
 
     /// The split step is the plain step, value for value (`==`, so ±0 are equal), for held
     /// spans in the middle, across the periodic seam and at the limits of the split, in both
-    /// parities, for every wall rule's table layout, f64 and f32, 2 and 3 threads; and the
-    /// work between the sweeps sees the new time inside the held span.
+    /// parities, for every wall rule's table layout, f64 and f32, 1 (the sequential form),
+    /// 2 and 3 threads; and the work between the sweeps sees the new time inside the held
+    /// span.
     #[test]
     fn split_step_equals_the_plain_step() {
         // (3, 23) leaves one plane: the fallback (plain step, then the work on the pool).
@@ -1413,8 +1478,12 @@ mod tests {
             compare::<f64>(2, wall, &spans);
         }
         compare::<f32>(3, WallRule::Bouzidi, &spans);
-        // One thread: no pool, the fallback (plain step, then both calls).
-        compare::<f64>(1, WallRule::Bouzidi, &spans[..2]);
+        // One thread: no pool, the same phases in sequence (held planes first), or the
+        // fallback (plain step, then both calls) for the span that leaves one plane.
+        for wall in [WallRule::Bouzidi, WallRule::Halfway, WallRule::Cli] {
+            compare::<f64>(1, wall, &spans);
+        }
+        compare::<f32>(1, WallRule::Bouzidi, &spans);
     }
 
     /// Chunks cover the planes once, in order, with at least two planes each.
