@@ -1,16 +1,28 @@
 //! The force evaluation and the volume correction allocate nothing (counted by a global
 //! allocator wrapper installed for this test binary only).
+//!
+//! The count is per thread: the test harness's own threads may allocate while the body runs
+//! (seen once in a loaded workspace run, session 8), and the membrane code is serial, so
+//! only the calling thread's allocations belong to the hot path.
 
 use capsim_membrane::{BendingParams, ElasticParams, Law, Membrane, MembraneParams, Vec3};
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::cell::Cell;
 
 struct Counting;
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+
+thread_local! {
+    // `const` initialization: no lazy allocation when the allocator first touches it.
+    static ALLOCS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn allocs() -> usize {
+    ALLOCS.with(|a| a.get())
+}
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        ALLOCS.with(|a| a.set(a.get() + 1));
         System.alloc(l)
     }
     unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
@@ -36,11 +48,11 @@ fn hot_path_allocates_nothing() {
     capsim_membrane::rng::perturb(&mut x, 0.05, 9);
     let mut f = vec![Vec3::ZERO; m.n_nodes()];
     let mut ws = m.workspace();
-    let before = ALLOCS.load(Ordering::SeqCst);
+    let before = allocs();
     let e = m.forces(&mut f, &x).unwrap();
     let c = m.correct_volume(&mut x, &mut ws, true).unwrap();
-    let after = ALLOCS.load(Ordering::SeqCst);
-    // Exact count: zero allocations (the test harness runs this test's body on one thread).
+    let after = allocs();
+    // Exact count on this thread: zero allocations.
     assert_eq!(after - before, 0, "allocations in the hot path");
     assert!(e.total() > 0.0 && c.relative_error_after.abs() < 1e-12);
 }
