@@ -55,8 +55,15 @@ use crate::d3q19::{opposite, C, Q};
 use crate::geometry::RowSpan;
 use crate::real::Real;
 
-/// Lanes per chunk: 16 values = one AVX-512 register in f32, two in f64.
-pub const LANES: usize = 16;
+/// Lanes per chunk: 8 values = one 256-bit register in f32, one AVX-512 register in f64.
+///
+/// Session 8 measured 8 against 16 (one AVX-512 register in f32), same binary otherwise,
+/// alternated runs of `examples/blocks` on one thread: +15–20 % MLUPS in the R = 20 tube,
+/// +7–10 % at R = 15, 0–10 % at R = 40, +19 % in f64 at R = 20; two threads no worse. A
+/// tube's rows are short: at R = 15 / 20 / 40 the chunks are 78 / 78 / 91 % full on average
+/// with 16 lanes and 85 / 91 / 95 % with 8; and narrower chunks keep the 19 populations of
+/// a chunk in registers with room to spare. The values do not depend on the width (lane-wise arithmetic, no FMA contraction).
+pub const LANES: usize = 8;
 
 /// Raw pointer that may be shared between threads of one sweep (every thread touches
 /// disjoint locations; see the module docs).
@@ -233,7 +240,8 @@ fn row_offsets(dims: BoxDims, row: &RowSpan, odd: bool) -> ([usize; Q], [usize; 
     (ins, outs)
 }
 
-/// Store the first `lanes` (< LANES) values of `v` at `p` in blocks of 8, 4, 2, 1.
+/// Store the first `lanes` (< LANES) values of `v` at `p` in blocks of 8, 4, 2, 1 (as many
+/// as fit).
 #[inline(always)]
 unsafe fn store_partial<T: Real>(p: *mut T, v: &[T; LANES], lanes: usize) {
     let mut k = 0;
