@@ -1003,25 +1003,14 @@ impl<T: Real> CapsuleInTube<T> {
                 let exposed = t.after_held_s + (t.concurrent_s - t.rest_s).max(0.0);
                 self.times.hidden += (busy - exposed).max(0.0);
                 self.times.overlapped_steps += 1;
-                let acc = &mut self.times.split;
-                acc.held_s += t.held_s;
-                acc.after_held_s += t.after_held_s;
-                acc.concurrent_s += t.concurrent_s;
-                acc.rest_s += t.rest_s;
-                acc.work_s += t.work_s;
-                acc.overlapped = true;
+                self.times.split.add(&t);
             } else {
                 // One thread: the held and the rest sweep in sequence (rest_s is zero when
                 // the step fell back to the plain order).
                 self.times.fluid += t.held_s + t.rest_s;
-                if t.rest_s > 0.0 {
+                if t.sequential {
                     self.times.held_first_steps += 1;
-                    let acc = &mut self.times.split;
-                    acc.held_s += t.held_s;
-                    acc.after_held_s += t.after_held_s;
-                    acc.concurrent_s += t.concurrent_s;
-                    acc.rest_s += t.rest_s;
-                    acc.work_s += t.work_s;
+                    self.times.split.add(&t);
                 }
             }
             work.result

@@ -477,6 +477,7 @@ impl<T: Real> Fluid<T> {
                 rest_s: 0.0,
                 work_s: (t3 - t2).as_secs_f64(),
                 overlapped: false,
+                sequential: false,
             };
         }
         let threads = self.config.threads;
@@ -486,11 +487,7 @@ impl<T: Real> Fluid<T> {
         let times = pool.install(|| {
             // Phase 1: the held planes, with the force field.
             let ptr = SyncPtr(self.f.as_mut_ptr());
-            {
-                let ctx = self.step_ctx(ptr, body_force, odd);
-                ctx.sweep(&self.split.held);
-                ctx.deferred(&self.split.deferred_held);
-            }
+            self.sweep_split_part(ptr, body_force, odd, SplitPart::Held);
             let t1 = std::time::Instant::now();
             // Phase 2: the fluid is at the new time inside the held planes.
             self.odd = !odd;
@@ -502,8 +499,7 @@ impl<T: Real> Fluid<T> {
             let mut field = self.force_field.take();
             let ptr = SyncPtr(self.f.as_mut_ptr());
             let (work_s, rest_s) = {
-                let ctx = self.step_ctx(ptr, body_force, odd);
-                let split = &self.split;
+                let this = &*self;
                 rayon::join(
                     || {
                         let t = std::time::Instant::now();
@@ -512,8 +508,7 @@ impl<T: Real> Fluid<T> {
                     },
                     || {
                         let t = std::time::Instant::now();
-                        ctx.sweep(&split.rest);
-                        ctx.deferred(&split.deferred_rest);
+                        this.sweep_split_part(ptr, body_force, odd, SplitPart::Rest);
                         t.elapsed().as_secs_f64()
                     },
                 )
@@ -527,13 +522,10 @@ impl<T: Real> Fluid<T> {
                 rest_s,
                 work_s,
                 overlapped: true,
+                sequential: false,
             }
         });
-        if let Some(acc) = self.timing.as_mut() {
-            acc.sweep_s += times.held_s + times.rest_s;
-            acc.total_s += t0.elapsed().as_secs_f64();
-            acc.steps += 1;
-        }
+        self.record_split_timing(&times, t0);
         times
     }
 
@@ -554,11 +546,7 @@ impl<T: Real> Fluid<T> {
         self.split.plan(held, nz, 1);
         let odd = self.odd;
         let ptr = SyncPtr(self.f.as_mut_ptr());
-        {
-            let ctx = self.step_ctx(ptr, body_force, odd);
-            ctx.sweep(&self.split.held);
-            ctx.deferred(&self.split.deferred_held);
-        }
+        self.sweep_split_part(ptr, body_force, odd, SplitPart::Held);
         let t1 = std::time::Instant::now();
         self.odd = !odd;
         self.steps += 1;
@@ -566,11 +554,7 @@ impl<T: Real> Fluid<T> {
         let t2 = std::time::Instant::now();
         let mut field = self.force_field.take();
         let ptr = SyncPtr(self.f.as_mut_ptr());
-        {
-            let ctx = self.step_ctx(ptr, body_force, odd);
-            ctx.sweep(&self.split.rest);
-            ctx.deferred(&self.split.deferred_rest);
-        }
+        self.sweep_split_part(ptr, body_force, odd, SplitPart::Rest);
         let t3 = std::time::Instant::now();
         work.concurrent(field.as_mut());
         self.force_field = field;
@@ -582,13 +566,32 @@ impl<T: Real> Fluid<T> {
             rest_s: (t3 - t2).as_secs_f64(),
             work_s: (t4 - t3).as_secs_f64(),
             overlapped: false,
+            sequential: true,
         };
+        self.record_split_timing(&times, t0);
+        times
+    }
+
+    /// One part of the current split plan, swept with parity `odd` through `ptr` (taken
+    /// from this fluid's populations): its chunks, then its deferred chunk-edge links. The
+    /// held part sees the force field; the rest part runs while the field is moved out.
+    fn sweep_split_part(&self, ptr: SyncPtr<T>, body_force: [f64; 3], odd: bool, part: SplitPart) {
+        let ctx = self.step_ctx(ptr, body_force, odd);
+        let (chunks, deferred) = match part {
+            SplitPart::Held => (&self.split.held, &self.split.deferred_held),
+            SplitPart::Rest => (&self.split.rest, &self.split.deferred_rest),
+        };
+        ctx.sweep(chunks);
+        ctx.deferred(deferred);
+    }
+
+    /// Step timing of a split step that started at `t0` (if timing is on).
+    fn record_split_timing(&mut self, times: &OverlapTimes, t0: std::time::Instant) {
         if let Some(acc) = self.timing.as_mut() {
             acc.sweep_s += times.held_s + times.rest_s;
             acc.total_s += t0.elapsed().as_secs_f64();
             acc.steps += 1;
         }
-        times
     }
 
     /// Switch on step timing (two clock reads per phase and step).
@@ -1081,6 +1084,30 @@ pub struct OverlapTimes {
     /// Whether the step was split with the work beside the sweep (false: one thread, or
     /// the fallback of `step_overlapped`).
     pub overlapped: bool,
+    /// Whether the split phases ran in sequence on one thread (held planes first).
+    pub sequential: bool,
+}
+
+impl OverlapTimes {
+    /// Add the phase times of `t` to these (a sum over steps; the flags are or-ed).
+    pub fn add(&mut self, t: &OverlapTimes) {
+        self.held_s += t.held_s;
+        self.after_held_s += t.after_held_s;
+        self.concurrent_s += t.concurrent_s;
+        self.rest_s += t.rest_s;
+        self.work_s += t.work_s;
+        self.overlapped |= t.overlapped;
+        self.sequential |= t.sequential;
+    }
+}
+
+/// Which planes of a [`SplitPlan`] a sweep takes.
+#[derive(Clone, Copy)]
+enum SplitPart {
+    /// The held planes.
+    Held,
+    /// All other planes.
+    Rest,
 }
 
 /// The chunks and deferred planes of one split step.
@@ -1435,9 +1462,9 @@ mod tests {
                 let times = split.step_overlapped(body, PlaneSpan { start, len }, &mut probe);
                 let fits = len + 2 <= nz;
                 assert_eq!(times.overlapped, threads > 1 && fits, "span {start}+{len}");
-                // One thread: the rest sweep is a phase of its own when the span fits.
+                // One thread: the phases run in sequence when the span fits.
                 if threads == 1 {
-                    assert_eq!(times.rest_s > 0.0, fits, "span {start}+{len}");
+                    assert_eq!(times.sequential, fits, "span {start}+{len}");
                 }
                 assert!(probe.got_field);
                 for (k, &n) in interior.iter().enumerate() {

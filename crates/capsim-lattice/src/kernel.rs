@@ -62,7 +62,8 @@ use crate::real::Real;
 /// +7–10 % at R = 15, 0–10 % at R = 40, +19 % in f64 at R = 20; two threads no worse. A
 /// tube's rows are short: at R = 15 / 20 / 40 the chunks are 78 / 78 / 91 % full on average
 /// with 16 lanes and 85 / 91 / 95 % with 8; and narrower chunks keep the 19 populations of
-/// a chunk in registers with room to spare. The values do not depend on the width (lane-wise arithmetic, no FMA contraction).
+/// a chunk in registers with room to spare. The values do not depend on the width
+/// (lane-wise arithmetic, no FMA contraction).
 pub const LANES: usize = 8;
 
 /// Raw pointer that may be shared between threads of one sweep (every thread touches
