@@ -87,6 +87,8 @@ pub mod vr {
     pub const WALL_RULE: u32 = 6;
     /// Integer: immersed-boundary kernel (1 peskin4, 2 roma3, 3 hat2).
     pub const KERNEL: u32 = 7;
+    /// Integer: symmetry (0 auto, 1 whole tube, 2 mirrored half).
+    pub const SYMMETRY: u32 = 8;
     /// Boolean: migrated (output).
     pub const MIGRATED: u32 = 0;
     /// Boolean: f64 populations.
@@ -124,11 +126,12 @@ const fn default_params() -> CapsuleParams {
         collision: capsim_capsule::Collision::Trt { magic: 3.0 / 16.0 },
         wall: capsim_capsule::WallRule::Bouzidi,
         wall_interpolation: capsim_capsule::WallTreatment::WallVelocity,
+        symmetry: capsim_capsule::Symmetry::Auto,
     }
 }
 
 /// The variable table (XML order).
-pub static VARIABLES: [Variable; 33] = [
+pub static VARIABLES: [Variable; 34] = [
     Variable::real("amplitude", vr::AMPLITUDE, Input, Continuous, D.amplitude,
         "Pulsation amplitude A = grad p_amp / grad p0 (dimensionless); may change mid-run, the phase stays continuous")
         .unit("1").range(0.0, 10.0),
@@ -197,6 +200,9 @@ pub static VARIABLES: [Variable; 33] = [
     Variable::integer("kernel", vr::KERNEL, Parameter, Fixed, 1,
         "Immersed-boundary kernel: 1 = Peskin 4-point (the paper's, the default), 2 = Roma 3-point (at resolution 12 it gives the near-axis lift rate of Peskin's at resolution 24, and T* = 12.85 at lattice_velocity = 0.01 against 10.80: docs/accuracy.md), 3 = 2-point hat (blows up in the default scene); presets keep it")
         .range(1.0, 3.0),
+    Variable::integer("symmetry", vr::SYMMETRY, Parameter, Fixed, 0,
+        "Lattice domain: 0 = automatic (the half tube with a mirror plane through the axis and the capsule centre wherever the axis lies on a lattice row, i.e. an integer radius: resolutions that are multiples of 4 at a0/R = 0.4; else the whole tube), 1 = the whole tube, 2 = the mirrored half (an error if the axis lies between rows). The half gives the whole tube's values to round-off (r/R within 2e-10 in f32) at about 0.6 of the cost (docs/performance.md)")
+        .range(0.0, 2.0),
     Variable::boolean("migrated", vr::MIGRATED, Output, Discrete, false,
         "True once r/R has fallen to migration_threshold"),
     Variable::boolean("double_precision", vr::DOUBLE_PRECISION, Parameter, Fixed, false,
@@ -333,6 +339,17 @@ pub fn kernel_of(code: i32) -> capsim_capsule::Kernel {
     }
 }
 
+/// The lattice domain for the `symmetry` parameter (its range, 0–2, is checked by the
+/// export layer before a value is accepted; anything else maps to the default).
+pub fn symmetry_of(code: i32) -> capsim_capsule::Symmetry {
+    use capsim_capsule::Symmetry;
+    match code {
+        1 => Symmetry::None,
+        2 => Symmetry::MirrorY,
+        _ => Symmetry::Auto,
+    }
+}
+
 fn custom_params(values: &Values) -> CapsuleParams {
     CapsuleParams {
         resolution: values.integer(vr::RESOLUTION) as f64,
@@ -358,6 +375,7 @@ fn custom_params(values: &Values) -> CapsuleParams {
         threads: values.integer(vr::THREADS).max(1) as usize,
         wall: wall_rule_of(values.integer(vr::WALL_RULE)),
         kernel: kernel_of(values.integer(vr::KERNEL)),
+        symmetry: symmetry_of(values.integer(vr::SYMMETRY)),
         ..D
     }
 }

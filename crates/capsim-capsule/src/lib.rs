@@ -32,7 +32,8 @@
 
 use capsim_ibm::{
     advect_markers, advect_prepared, clear_spread, indicator::Indicator, markers_outside,
-    prepare_advection, spread, support_planes, FluidVelocity, IbmError, IbmParams, Scratch,
+    prepare_advection, spread, support_planes, FluidVelocity, IbmError, IbmParams, MirrorVelocity,
+    Scratch,
 };
 use capsim_lattice::{
     Fluid, FluidConfig, FluidError, Geometry, Overlap, PlaneSpan, PulsatileForcing, Real, Shape,
@@ -61,6 +62,121 @@ pub struct CoupledState<'a> {
     pub workspace: &'a mut Workspace,
     /// Immersed-boundary scratch.
     pub scratch: &'a mut Scratch,
+    /// On a half domain: the markers that read the fluid (see [`MirrorMarkers`]).
+    pub mirror: Option<&'a mut MirrorMarkers>,
+}
+
+/// The markers of a capsule that is symmetric about the mirror plane y = `plane`
+/// ([`Symmetry::MirrorY`]): only those on or above the plane are interpolated and moved;
+/// each one below is then set to the mirror image of its partner, (x, 2·plane − y, z), and
+/// those on the plane are kept on it. That halves the interpolation and the node-velocity
+/// evaluation, and keeps the mesh exactly symmetric. The membrane forces and the spreading
+/// still use the whole mesh.
+#[derive(Debug, Clone)]
+pub struct MirrorMarkers {
+    plane: f64,
+    /// Markers on or above the plane (index into the whole mesh).
+    upper: Vec<u32>,
+    /// Of those, the ones on the plane.
+    on_plane: Vec<u32>,
+    /// (marker below the plane, its partner above).
+    lower: Vec<(u32, u32)>,
+    /// Positions of `upper`, in that order.
+    positions: Vec<Vec3>,
+    /// The immersed-boundary scratch for `positions`.
+    scratch: Scratch,
+}
+
+impl MirrorMarkers {
+    /// Pairs every marker below `plane` with its mirror image above it (within 1e-9 of the
+    /// mesh size). Errors when a marker has none: the mesh is not symmetric.
+    pub fn new(
+        positions: &[Vec3],
+        plane: f64,
+        geom: &Geometry,
+        kernel: capsim_ibm::Kernel,
+    ) -> Result<Self, CapsuleError> {
+        let scale = positions
+            .iter()
+            .map(|p| (p.y - plane).abs())
+            .fold(0.0, f64::max)
+            .max(1.0);
+        let tol = 1e-9 * scale;
+        let mut upper = Vec::new();
+        let mut on_plane = Vec::new();
+        let mut lower = Vec::new();
+        let mut position_of = std::collections::HashMap::new();
+        let key = |p: Vec3| {
+            let q = |v: f64| (v / tol).round() as i64;
+            (q(p.x), q(p.y), q(p.z))
+        };
+        for (k, p) in positions.iter().enumerate() {
+            if p.y >= plane - tol {
+                if (p.y - plane).abs() <= tol {
+                    on_plane.push(k as u32);
+                }
+                upper.push(k as u32);
+                position_of.insert(key(*p), k as u32);
+            }
+        }
+        for (k, p) in positions.iter().enumerate() {
+            if p.y < plane - tol {
+                let image = Vec3::new(p.x, 2.0 * plane - p.y, p.z);
+                // Rounding to the tolerance grid can put the image one cell off.
+                let found = (-1..=1)
+                    .flat_map(|a| (-1..=1).flat_map(move |b| (-1..=1).map(move |c| (a, b, c))))
+                    .find_map(|(a, b, c)| {
+                        let (x, y, z) = key(image);
+                        position_of.get(&(x + a, y + b, z + c)).copied()
+                    });
+                match found {
+                    Some(partner) => lower.push((k as u32, partner)),
+                    None => {
+                        return Err(CapsuleError::OutOfRange {
+                            name: "symmetry = mirror-y: membrane node without a mirror image",
+                            value: k as f64,
+                            allowed: "a mesh symmetric about the plane through the tube axis                                       and the capsule centre (set symmetry to none)",
+                        })
+                    }
+                }
+            }
+        }
+        let n = upper.len();
+        Ok(Self {
+            plane,
+            positions: upper.iter().map(|&k| positions[k as usize]).collect(),
+            upper,
+            on_plane,
+            lower,
+            scratch: Scratch::new(geom, n, kernel),
+        })
+    }
+
+    /// Copies the markers that move from the whole mesh.
+    fn gather(&mut self, whole: &[Vec3]) {
+        for (p, &k) in self.positions.iter_mut().zip(&self.upper) {
+            *p = whole[k as usize];
+        }
+    }
+
+    /// Writes the moved markers back and sets the others to their mirror images.
+    fn scatter(&self, whole: &mut [Vec3]) {
+        for (p, &k) in self.positions.iter().zip(&self.upper) {
+            whole[k as usize] = *p;
+        }
+        for &k in &self.on_plane {
+            whole[k as usize].y = self.plane;
+        }
+        for &(k, partner) in &self.lower {
+            let p = whole[partner as usize];
+            whole[k as usize] = Vec3::new(p.x, 2.0 * self.plane - p.y, p.z);
+        }
+    }
+
+    /// Markers interpolated and moved per step.
+    pub fn moving(&self) -> usize {
+        self.upper.len()
+    }
 }
 
 /// Short-range repulsion from a tube wall on membrane nodes:
@@ -186,6 +302,24 @@ pub fn couple_after_fluid_step<T: Real>(
     }
 }
 
+/// The fluid velocity as the coupling reads it, on the whole tube: the fluid's own, or on a
+/// half domain (`Symmetry::MirrorY`) its mirror image below the plane.
+fn whole_tube_velocity<T: Real>(
+    fluid: &Fluid<T>,
+    uniform_force: [f64; 3],
+) -> MirrorVelocity<FluidVelocity<'_, T>> {
+    let g = fluid.geometry();
+    MirrorVelocity {
+        inner: FluidVelocity {
+            fluid,
+            uniform_force,
+        },
+        nx: g.nx,
+        ny: g.ny,
+        row: g.mirror_y,
+    }
+}
+
 /// [`couple_after_fluid_step`] on the current thread (or the current rayon pool).
 #[allow(clippy::too_many_arguments)]
 fn couple_on_this_thread<T: Real>(
@@ -200,19 +334,33 @@ fn couple_on_this_thread<T: Real>(
     times: &mut PhaseTimes,
 ) -> Result<(), CapsuleError> {
     let t0 = std::time::Instant::now();
-    let source = FluidVelocity {
-        fluid: &*fluid,
-        uniform_force,
-    };
-    advect_markers(
-        state.positions,
-        state.scratch,
-        &source,
-        geom,
-        ibm,
-        1.0,
-        integrator,
-    )?;
+    let source = whole_tube_velocity(&*fluid, uniform_force);
+    match state.mirror.as_deref_mut() {
+        Some(m) => {
+            m.gather(state.positions);
+            advect_markers(
+                &mut m.positions,
+                &mut m.scratch,
+                &source,
+                geom,
+                ibm,
+                1.0,
+                integrator,
+            )?;
+            m.scatter(state.positions);
+        }
+        None => {
+            advect_markers(
+                state.positions,
+                state.scratch,
+                &source,
+                geom,
+                ibm,
+                1.0,
+                integrator,
+            )?;
+        }
+    }
     times.interpolate_move += t0.elapsed().as_secs_f64();
     let field = fluid
         .force_field_mut()
@@ -275,17 +423,16 @@ struct SplitCoupling<'a, 'b> {
 impl<T: Real> Overlap<T> for SplitCoupling<'_, '_> {
     fn after_held(&mut self, fluid: &Fluid<T>) {
         let t0 = std::time::Instant::now();
-        let source = FluidVelocity {
-            fluid,
-            uniform_force: self.uniform_force,
+        let source = whole_tube_velocity(fluid, self.uniform_force);
+        let state = &mut self.state;
+        let prepared = match state.mirror.as_deref_mut() {
+            Some(m) => {
+                m.gather(state.positions);
+                prepare_advection(&m.positions, &mut m.scratch, &source, self.geom, self.ibm)
+            }
+            None => prepare_advection(state.positions, state.scratch, &source, self.geom, self.ibm),
         };
-        if let Err(e) = prepare_advection(
-            self.state.positions,
-            self.state.scratch,
-            &source,
-            self.geom,
-            self.ibm,
-        ) {
+        if let Err(e) = prepared {
             self.result = Err(e.into());
         }
         self.times.interpolate_move += t0.elapsed().as_secs_f64();
@@ -296,14 +443,29 @@ impl<T: Real> Overlap<T> for SplitCoupling<'_, '_> {
             return;
         }
         let t0 = std::time::Instant::now();
-        let moved = advect_prepared(
-            self.state.positions,
-            self.state.scratch,
-            self.geom,
-            self.ibm,
-            1.0,
-            self.integrator,
-        );
+        let state = &mut self.state;
+        let moved = match state.mirror.as_deref_mut() {
+            Some(m) => {
+                let moved = advect_prepared(
+                    &mut m.positions,
+                    &mut m.scratch,
+                    self.geom,
+                    self.ibm,
+                    1.0,
+                    self.integrator,
+                );
+                m.scatter(state.positions);
+                moved
+            }
+            None => advect_prepared(
+                state.positions,
+                state.scratch,
+                self.geom,
+                self.ibm,
+                1.0,
+                self.integrator,
+            ),
+        };
         self.times.interpolate_move += t0.elapsed().as_secs_f64();
         self.result = match (moved, field) {
             (Err(e), _) => Err(e.into()),
@@ -517,6 +679,45 @@ pub struct CapsuleParams {
     /// carry the wall velocity; `Image`: the mirrored fluid velocity, which makes the
     /// interpolated velocity vanish at the wall: docs/coupling.md).
     pub wall_interpolation: WallTreatment,
+    /// Solve the fluid on half the tube, using the scene's mirror symmetry ([`Symmetry`];
+    /// default `Auto`: the half wherever the tube axis lies on a lattice row).
+    pub symmetry: Symmetry,
+}
+
+/// Which part of the tube the lattice solves.
+///
+/// The scene is symmetric about the plane through the tube axis and the capsule's centre
+/// (y = axis y): the capsule starts on the x axis, the icosphere is symmetric under y → −y,
+/// and the flow is along z. The capsule does not leave that plane (y/R < 1e-9 in every
+/// whole-tube run, docs/performance.md). `MirrorY` solves the lattice on the half y ≥ axis
+/// (`Geometry::mirrored_y`): about half the fluid nodes and wall links, the same values
+/// up to round-off (test `mirror_symmetry_gives_the_whole_tube_run`). The membrane, the
+/// interpolation and the spreading still see the whole capsule and the whole tube; the
+/// markers below the plane read the mirror image of the fluid there. It needs an integer
+/// tube radius in lattice units (R = 1.25 × resolution at a0/R = 0.4: resolutions that are
+/// multiples of 4).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Symmetry {
+    /// `MirrorY` where the tube axis lies on a lattice row (an integer radius), else `None`.
+    #[default]
+    Auto,
+    /// The whole tube.
+    None,
+    /// The half tube y ≥ axis with a mirror plane (an error where the axis lies between
+    /// lattice rows).
+    MirrorY,
+}
+
+impl Symmetry {
+    /// Whether the lattice solves the mirrored half for a tube of `radius` Δx.
+    pub fn mirrored(self, radius: f64) -> bool {
+        match self {
+            Symmetry::Auto => (radius - radius.round()).abs() < 1e-9,
+            Symmetry::None => false,
+            Symmetry::MirrorY => true,
+        }
+    }
 }
 
 impl Default for CapsuleParams {
@@ -546,6 +747,7 @@ impl Default for CapsuleParams {
             collision: Collision::Trt { magic: 3.0 / 16.0 },
             wall: WallRule::Bouzidi,
             wall_interpolation: WallTreatment::WallVelocity,
+            symmetry: Symmetry::Auto,
         }
     }
 }
@@ -597,6 +799,8 @@ pub struct CapsuleInTube<T: Real> {
     forces: Vec<Vec3>,
     workspace: Workspace,
     scratch: Scratch,
+    /// The moving markers of a half domain (`Symmetry::MirrorY`).
+    mirror: Option<MirrorMarkers>,
     ibm: IbmParams,
     indicator: Option<Indicator>,
     forcing: PulsatileForcing,
@@ -716,8 +920,16 @@ impl<T: Real> CapsuleInTube<T> {
             Shape::Tube { axis, .. } => axis,
             Shape::Channel { .. } => unreachable!("tube geometry"),
         };
+        // The lattice solves the whole tube or its mirrored half; the coupling always works
+        // on the whole tube (`geom`).
+        let mirrored = params.symmetry.mirrored(radius);
+        let lattice_geom = if mirrored {
+            geom.mirrored_y()?
+        } else {
+            geom.clone()
+        };
         let mut fluid = Fluid::<T>::new(
-            geom.clone(),
+            lattice_geom,
             FluidConfig {
                 tau: units.tau,
                 threads: params.threads.max(1),
@@ -782,6 +994,11 @@ impl<T: Real> CapsuleInTube<T> {
             wall: params.wall_interpolation,
         };
         let scratch = Scratch::new(&geom, n, ibm.kernel);
+        let mirror = if mirrored {
+            Some(MirrorMarkers::new(&positions, axis[1], &geom, ibm.kernel)?)
+        } else {
+            None
+        };
         let indicator = (params.viscosity_ratio != 1.0).then(|| Indicator::new(&geom));
         if indicator.is_some() {
             fluid.enable_relaxation_field();
@@ -804,6 +1021,7 @@ impl<T: Real> CapsuleInTube<T> {
             forces: vec![Vec3::ZERO; n],
             workspace,
             scratch,
+            mirror,
             ibm,
             indicator,
             forcing,
@@ -870,9 +1088,10 @@ impl<T: Real> CapsuleInTube<T> {
         &self.membrane
     }
 
-    /// Number of fluid nodes (for MLUPS).
+    /// Number of fluid nodes the lattice updates (for MLUPS): about half the tube's with
+    /// [`Symmetry::MirrorY`].
     pub fn fluid_nodes(&self) -> usize {
-        self.geom.fluid_count
+        self.fluid.geometry().fluid_count
     }
 
     /// Migration time T* (γ̇m t) once the threshold has been crossed.
@@ -976,6 +1195,7 @@ impl<T: Real> CapsuleInTube<T> {
             forces: &mut self.forces,
             workspace: &mut self.workspace,
             scratch: &mut self.scratch,
+            mirror: self.mirror.as_mut(),
         };
         let result = if let Some(held) = held {
             let mut work = SplitCoupling {
@@ -1180,10 +1400,20 @@ impl<T: Real> CapsuleInTube<T> {
             velocity: vec![[0.0; 3]; n],
             viscosity: None,
         };
+        // On a half domain the nodes below the mirror row are the mirror images of those
+        // above it (the whole tube is written, as for a whole-tube run).
+        let mirror = self.fluid.geometry().mirror_y;
         for k in (0..n).filter(|&k| g.fluid[k]) {
-            let (rho, u) = self
+            let (src, flip) = match mirror {
+                Some(j) if g.coords(k)[1] < j => (g.mirror_node(k, j), true),
+                _ => (k, false),
+            };
+            let (rho, mut u) = self
                 .fluid
-                .density_velocity(k, self.fluid.total_force(k, uniform));
+                .density_velocity(src, self.fluid.total_force(src, uniform));
+            if flip {
+                u[1] = -u[1];
+            }
             f.density[k] = rho as f32;
             f.velocity[k] = u.map(|c| (c / vmax) as f32);
         }

@@ -140,6 +140,7 @@ pub fn run_shear(p: &ShearRun) -> Result<ShearResult, CapsuleError> {
             forces: &mut forces,
             workspace: &mut workspace,
             scratch: &mut scratch,
+            mirror: None,
         };
         couple_after_fluid_step(
             &mut state,

@@ -132,6 +132,7 @@ fn base_params(scene: &Scene, c: &CapsuleSection) -> CapsuleParams {
         indicator_interval: c.indicator_interval.max(1),
         collision: scene.numerics.collision(),
         wall: scene.numerics.wall,
+        symmetry: scene.numerics.symmetry,
         ..CapsuleParams::default()
     }
 }

@@ -357,6 +357,12 @@ pub struct NumericsSection {
     pub wall: WallRule,
     /// Worker threads; 0 = all available cores. Range [0, 256].
     pub threads: usize,
+    /// Tube scenes: the lattice domain, `"auto"` (default: the half tube with a mirror plane
+    /// through the axis and the capsule centre wherever the axis lies on a lattice row, i.e.
+    /// an integer radius; the whole tube otherwise), `"none"` (the whole tube) or
+    /// `"mirror-y"` (the half, an error otherwise). The half gives the whole tube's values to
+    /// round-off at about 0.6 of the cost (docs/performance.md).
+    pub symmetry: capsim_capsule::Symmetry,
     /// Accuracy preset (`"fast"`, `"balanced"`, `"fine"`; docs/accuracy.md): sets
     /// `resolution`, `lattice_velocity`, `precision` and `capsule.integrator`, which the scene
     /// must then leave out.
@@ -373,6 +379,7 @@ impl Default for NumericsSection {
             magic: 3.0 / 16.0,
             wall: WallRule::default(),
             threads: 0,
+            symmetry: capsim_capsule::Symmetry::Auto,
             preset: None,
         }
     }

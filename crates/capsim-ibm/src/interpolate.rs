@@ -113,6 +113,107 @@ impl<T: Real> VelocitySource for FluidVelocity<'_, T> {
     }
 }
 
+/// The velocity on the whole tube from a fluid that holds only its half y ≥ j
+/// (`Geometry::mirrored_y`): at a node below the mirror row j it is the mirror image of the
+/// velocity at (x, 2j − y, z), u = (ux, −uy, uz); above it is the inner source's. The
+/// interpolation and the node cache work on the whole geometry, so markers on both sides of
+/// the plane (the whole membrane) see the symmetric field. With `row: None` it is the inner
+/// source unchanged.
+pub struct MirrorVelocity<S> {
+    /// The source on the half domain.
+    pub inner: S,
+    /// Box size along x and y (the half domain has the whole domain's box).
+    pub nx: usize,
+    /// Box size along y.
+    pub ny: usize,
+    /// The mirror row j, or `None` for a whole domain.
+    pub row: Option<usize>,
+}
+
+impl<S> MirrorVelocity<S> {
+    /// The node a value is read from: `n` itself, or its mirror image; and whether uy flips.
+    #[inline]
+    fn source_node(&self, n: usize) -> (usize, bool) {
+        match self.row {
+            Some(j) => {
+                let plane = self.nx * self.ny;
+                let (z, rest) = (n / plane, n % plane);
+                let (y, x) = (rest / self.nx, rest % self.nx);
+                if y < j {
+                    (x + self.nx * (2 * j - y + self.ny * z), true)
+                } else {
+                    (n, false)
+                }
+            }
+            None => (n, false),
+        }
+    }
+
+    fn runs_with(
+        &self,
+        runs: &[NodeRun],
+        out: &mut [[f64; 4]],
+        inner: impl Fn(&[NodeRun], &mut [[f64; 4]]),
+    ) {
+        let Some(j) = self.row else {
+            return inner(runs, out);
+        };
+        let mut mapped = [NodeRun::default(); crate::moments::RUN_BATCH];
+        for batch in runs.chunks(crate::moments::RUN_BATCH) {
+            for (m, r) in mapped.iter_mut().zip(batch) {
+                let [x, y, z] = r.coords;
+                *m = if y < j {
+                    let y2 = 2 * j - y;
+                    NodeRun {
+                        node: x + self.nx * (y2 + self.ny * z),
+                        coords: [x, y2, z],
+                        ..*r
+                    }
+                } else {
+                    *r
+                };
+            }
+            inner(&mapped[..batch.len()], out);
+            for r in batch.iter().filter(|r| r.coords[1] < j) {
+                for o in &mut out[r.at..r.at + r.len] {
+                    o[1] = -o[1];
+                }
+            }
+        }
+    }
+}
+
+impl<S: VelocitySource + SyncVelocity> VelocitySource for MirrorVelocity<S> {
+    fn velocity(&self, n: usize) -> [f64; 3] {
+        let (m, flip) = self.source_node(n);
+        let mut u = VelocitySource::velocity(&self.inner, m);
+        if flip {
+            u[1] = -u[1];
+        }
+        u
+    }
+
+    fn velocity_runs(&self, runs: &[NodeRun], out: &mut [[f64; 4]]) {
+        self.runs_with(runs, out, |r, o| {
+            VelocitySource::velocity_runs(&self.inner, r, o)
+        })
+    }
+
+    fn sync_source(&self) -> Option<&dyn SyncVelocity> {
+        self.inner.sync_source().map(|_| self as &dyn SyncVelocity)
+    }
+}
+
+impl<S: VelocitySource + SyncVelocity> SyncVelocity for MirrorVelocity<S> {
+    fn velocity(&self, n: usize) -> [f64; 3] {
+        VelocitySource::velocity(self, n)
+    }
+
+    fn velocity_runs(&self, runs: &[NodeRun], out: &mut [[f64; 4]]) {
+        VelocitySource::velocity_runs(self, runs, out)
+    }
+}
+
 /// A velocity field given by a function of the node coordinates (tests, analytic fields).
 pub struct FieldVelocity<'a, F: Fn([usize; 3]) -> [f64; 3]> {
     /// The geometry (to turn a node index into coordinates).

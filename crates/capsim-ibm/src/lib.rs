@@ -66,7 +66,7 @@ pub use error::IbmError;
 pub use frame::support_planes;
 pub use interpolate::{
     interpolate, interpolate_with_gradient, FieldVelocity, FluidVelocity, IbmParams,
-    InterpolationReport, NodeRun, SyncVelocity, VelocitySource, WallTreatment,
+    InterpolationReport, MirrorVelocity, NodeRun, SyncVelocity, VelocitySource, WallTreatment,
 };
 pub use kernel::Kernel;
 pub use scratch::Scratch;

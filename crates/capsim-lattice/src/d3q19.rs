@@ -86,6 +86,14 @@ pub const fn opposite(i: usize) -> usize {
     }
 }
 
+/// Index of the velocity c_i reflected across a plane normal to y: (c_x, −c_y, c_z).
+pub fn mirror_y(i: usize) -> usize {
+    let c = C[i];
+    (0..Q)
+        .find(|&k| C[k] == [c[0], -c[1], c[2]])
+        .expect("D3Q19 is symmetric under y → −y")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

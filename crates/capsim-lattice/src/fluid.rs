@@ -1,7 +1,7 @@
 //! The fluid solver state and its time step.
 
 use crate::collision::Collision;
-use crate::d3q19::{opposite, C, Q, W};
+use crate::d3q19::{mirror_y, opposite, C, Q, W};
 use crate::geometry::{Geometry, RowSpan, WallRule};
 use crate::kernel::{
     sweep_rows, wall_pass, BoxDims, FieldForce, FieldRelax, SimdLevel, SyncPtr, UniformForce,
@@ -884,6 +884,41 @@ fn build_wall_tables<T: Real>(
         let o = opposite(i);
         let s = geom.neighbor(m, i, -1);
         let next = geom.neighbor(m, i, 1);
+        if l.mirror {
+            // A link across the mirror plane (`Geometry::mirrored_y`): f_i(m) = f*_i'(s')
+            // with s' the mirror image of s and i' = mirror(i). After an odd step f*_i'(s')
+            // sits at F[i'][s' + c_i'] = F[i'][m]; after an even step at F[ī'][s']. The
+            // targets are those of a wall link. A pure copy: v − a = 0, so the mass
+            // correction of `wall_pass` leaves it alone.
+            let j = geom.mirror_y.expect("mirror links only in a half domain");
+            let ip = mirror_y(i);
+            let sp = geom.mirror_node(s, j);
+            let (a_odd, a_even) = (at(ip, m), at(opposite(ip), sp));
+            let e = |target, a| WallEntry {
+                target,
+                a,
+                b: a,
+                c: a,
+                node: m as u32,
+                dir: i as u32,
+                cf: T::ZERO,
+                cg: T::ZERO,
+                ca: T::ONE,
+                cb: T::ZERO,
+                cc: T::ZERO,
+                cd: T::ZERO,
+            };
+            after_odd.push(e(at(i, m), a_odd));
+            after_even.push(e(at(o, s), a_even));
+            continue;
+        }
+        // In a half domain, m + c_i may lie below the mirror plane: f*_ī(m + c_i) is then
+        // f*_k(n') with n' its mirror image and k = mirror(ī), which sits at F[k][m] after
+        // an odd step (n' + c_k = m) and at F[k̄][n'] after an even step.
+        let below = geom
+            .mirror_y
+            .filter(|&j| geom.coords(next)[1] < j)
+            .map(|j| (mirror_y(o), geom.mirror_node(next, j)));
         let cu = (0..3)
             .map(|a| C[i][a] as f64 * l.wall_velocity[a])
             .sum::<f64>();
@@ -914,7 +949,10 @@ fn build_wall_tables<T: Real>(
         // An unused input points at `a` (no extra cache line).
         let (a_odd, a_even) = (at(o, s), at(i, m));
         let (b_odd, b_even) = if cb != 0.0 {
-            (at(o, m), at(i, next))
+            match below {
+                Some((k, np)) => (at(k, m), at(opposite(k), np)),
+                None => (at(o, m), at(i, next)),
+            }
         } else {
             (a_odd, a_even)
         };
@@ -1511,6 +1549,115 @@ mod tests {
             compare::<f64>(1, wall, &spans);
         }
         compare::<f32>(1, WallRule::Bouzidi, &spans);
+    }
+
+    /// A flow symmetric about the plane y = j through the axis, on the whole tube and on
+    /// its mirrored half (`Geometry::mirrored_y`): every population of every node y ≥ j
+    /// agrees to round-off, for every wall rule, both parities, one and two threads, with a
+    /// mirror-symmetric force field that varies in x, y and z (so that the links across the
+    /// plane carry x, y and z momentum), and through split steps.
+    #[test]
+    fn mirrored_tube_flow_equals_the_whole_tube() {
+        let whole = Geometry::tube(6.0, [0.3137, 0.0], 12).unwrap();
+        let half = whole.mirrored_y().unwrap();
+        let j = half.mirror_y.unwrap();
+        assert!(half.fluid_count > whole.fluid_count / 2);
+        assert!(half.fluid_count < whole.fluid_count * 6 / 10);
+        assert!(half.links.iter().any(|l| l.mirror));
+        // The mirror links are the missing upstream nodes of row j that lie in the tube.
+        for l in half.links.iter().filter(|l| l.mirror) {
+            assert_eq!(half.coords(l.node)[1], j);
+            assert_eq!(C[l.dir][1], 1);
+            assert!(whole.fluid[whole.neighbor(l.node, l.dir, -1)]);
+        }
+        let slot = whole.box_nodes();
+        // F(x, 2j − y, z) = (Fx, −Fy, Fz)(x, y, z), in the interior planes 4..=7 of the
+        // span that the split steps hold (planes 3..=8), as their contract asks.
+        let force = |n: usize| -> [f64; 3] {
+            let [x, y, z] = whole.coords(n);
+            if !(4..=7).contains(&z) {
+                return [0.0; 3];
+            }
+            let d = y as f64 - j as f64;
+            let (xf, zf) = (x as f64, z as f64);
+            [
+                2e-6 * (0.3 * xf + zf).sin() * (1.0 + 0.1 * d * d),
+                3e-6 * d * (0.5 * zf).cos(),
+                1e-6 * (0.2 * xf - 0.4 * zf + 0.05 * d * d).cos(),
+            ]
+        };
+        for wall in [WallRule::Bouzidi, WallRule::Halfway, WallRule::Cli] {
+            for threads in [1, 2] {
+                let config = FluidConfig {
+                    tau: 0.9,
+                    wall,
+                    threads,
+                    ..FluidConfig::default()
+                };
+                let mut a = Fluid::<f64>::new(whole.clone(), config).unwrap();
+                let mut b = Fluid::<f64>::new(half.clone(), config).unwrap();
+                for f in [&mut a, &mut b] {
+                    let geom = f.geometry().clone();
+                    let u0 = move |x: usize, y: usize, z: usize| {
+                        let d = y as f64 - j as f64;
+                        [
+                            1e-3 * (0.4 * z as f64).sin(),
+                            5e-4 * d * (0.3 * x as f64).cos(),
+                            2e-3,
+                        ]
+                    };
+                    f.set_equilibrium(u0);
+                    let field = f.enable_force_field();
+                    for n in 0..slot {
+                        if geom.fluid[n] {
+                            let v = force(n);
+                            for k in 0..3 {
+                                field[k][n] = v[k];
+                            }
+                        }
+                    }
+                }
+                let body = [0.0, 0.0, 1e-5];
+                let mut worst = 0.0f64;
+                for step in 0..40 {
+                    a.step(body);
+                    if step % 3 == 1 {
+                        let mut probe = Probe {
+                            nodes: Vec::new(),
+                            seen: Vec::new(),
+                            got_field: false,
+                        };
+                        b.step_overlapped(body, PlaneSpan { start: 3, len: 6 }, &mut probe);
+                    } else {
+                        b.step(body);
+                    }
+                    for n in (0..slot).filter(|&n| half.fluid[n]) {
+                        let (ra, ua) = a.density_velocity(n, a.total_force(n, body));
+                        let (rb, ub) = b.density_velocity(n, b.total_force(n, body));
+                        worst = worst.max((ra - rb).abs());
+                        for k in 0..3 {
+                            worst = worst.max((ua[k] - ub[k]).abs());
+                        }
+                    }
+                }
+                // Velocities are ~1e-3 and grow with the force; round-off is ~1e-18 per
+                // operation. A wrong link shows at 1e-6 or more.
+                assert!(worst < 1e-14, "{wall:?}, {threads} threads: {worst:e}");
+                // The whole tube stays symmetric: the half domain is not a different flow.
+                let n = whole.index(whole.rows[3].x0 + 2, j + 2, 5);
+                let m = whole.mirror_node(n, j);
+                let (_, un) = a.density_velocity(n, a.total_force(n, body));
+                let (_, um) = a.density_velocity(m, a.total_force(m, body));
+                assert!(
+                    (un[1] + um[1]).abs() < 1e-15 && un[1].abs() > 1e-6,
+                    "{un:?} {um:?}"
+                );
+            }
+        }
+        // Not a tube on a lattice row: a clear error.
+        let off = Geometry::tube(6.0, [0.0, 0.25], 4).unwrap();
+        let e = off.mirrored_y().unwrap_err().to_string();
+        assert!(e.contains("mirror symmetry") && e.contains("7.25"), "{e}");
     }
 
     /// Chunks cover the planes once, in order, with at least two planes each.

@@ -100,6 +100,10 @@ pub struct WallLink {
     pub next_is_fluid: bool,
     /// Velocity of the wall where the link cuts it (lattice units).
     pub wall_velocity: [f64; 3],
+    /// A link across the mirror plane of a half domain ([`Geometry::mirrored_y`]), not
+    /// into a wall: its incoming population is the mirror image of one that a fluid node
+    /// sends, and `q`, `wall_velocity` are unused.
+    pub mirror: bool,
 }
 
 /// The fluid span [x0, x1) of one lattice row.
@@ -134,6 +138,9 @@ pub struct Geometry {
     pub links: Vec<WallLink>,
     /// Number of fluid nodes.
     pub fluid_count: usize,
+    /// The mirror row of a half domain ([`Geometry::mirrored_y`]): the domain is the part
+    /// y ≥ j of a shape symmetric about the lattice row y = j; `None` for a whole domain.
+    pub mirror_y: Option<usize>,
 }
 
 impl Geometry {
@@ -271,6 +278,83 @@ impl Geometry {
         }
     }
 
+    /// The half y ≥ j of this tube, with a mirror (specular) plane on the lattice row
+    /// y = j through the axis: "model only what a scene needs" for a scene that is
+    /// symmetric about that plane (a capsule whose centre and mesh lie symmetric to it, in a
+    /// flow along z). The nodes of row j are fluid nodes of the half domain (they are their
+    /// own mirror image); the rows y < j become solid.
+    ///
+    /// Mirror symmetry u(x, 2j − y, z) = (ux, −uy, uz)(x, y, z) means the population that
+    /// streams into a node m of row j along c_i (c_iy = +1) from the missing node
+    /// s = m − c_i is the mirror image of the one the fluid node s' = (s_x, 2j − s_y, s_z)
+    /// sends along c_i' (c_i' = c_i with c_y flipped): f_i(m, t+1) = f*_i'(s', t), one copy
+    /// per link, no interpolation. These links are listed with `mirror: true` (in node
+    /// order with the wall links). Wall links of nodes y ≥ j are kept as they are, and where
+    /// their second node m + c_i lies below the plane it keeps `next_is_fluid` (the lattice
+    /// reads its mirror image).
+    ///
+    /// The whole domain is recovered by reflection, so every value of the half domain is
+    /// that of the whole one up to round-off (test `mirrored_tube_flow_equals_the_whole_tube`
+    /// in `fluid`). Errors unless the shape is a tube whose axis lies on a lattice row.
+    pub fn mirrored_y(&self) -> Result<Geometry, GeometryError> {
+        let ay = match self.shape {
+            Shape::Tube { axis, .. } => axis[1],
+            Shape::Channel { .. } => {
+                return Err(GeometryError::OutOfRange {
+                    name: "mirror symmetry of a channel",
+                    value: 0.0,
+                    allowed: "tube geometries only",
+                })
+            }
+        };
+        let j = ay.round();
+        if self.mirror_y.is_some() || (ay - j).abs() > 1e-9 || j < 1.0 {
+            return Err(GeometryError::OutOfRange {
+                name: "tube axis y for mirror symmetry",
+                value: ay,
+                allowed: "an integer lattice row (the axis on a row of nodes: an integer radius with a zero axis offset)",
+            });
+        }
+        let j = j as usize;
+        let mut g = self.clone();
+        g.mirror_y = Some(j);
+        for n in 0..g.fluid.len() {
+            if g.coords(n)[1] < j {
+                g.fluid[n] = false;
+            }
+        }
+        g.fluid_count = g.fluid.iter().filter(|&&b| b).count();
+        g.rows.retain(|r| r.y >= j);
+        g.links.retain(|l| self.coords(l.node)[1] >= j);
+        for r in g.rows.iter().filter(|r| r.y == j) {
+            for x in r.x0..r.x1 {
+                let m = g.index(x, j, r.z);
+                for dir in (1..Q).filter(|&d| C[d][1] == 1) {
+                    let s = g.neighbor_xyz(x, j, r.z, dir, -1);
+                    if self.fluid[s] {
+                        g.links.push(WallLink {
+                            node: m,
+                            dir,
+                            q: 0.5,
+                            next_is_fluid: true,
+                            wall_velocity: [0.0; 3],
+                            mirror: true,
+                        });
+                    }
+                }
+            }
+        }
+        g.links.sort_by_key(|l| (l.node, l.dir));
+        Ok(g)
+    }
+
+    /// The mirror image across the row `j` of node `n` (whose y must be ≤ 2j).
+    #[inline]
+    pub fn mirror_node(&self, n: usize, j: usize) -> usize {
+        let [x, y, z] = self.coords(n);
+        self.index(x, 2 * j - y, z)
+    }
+
     fn build(nx: usize, ny: usize, nz: usize, shape: Shape) -> Result<Self, GeometryError> {
         let mut g = Geometry {
             nx,
@@ -281,6 +365,7 @@ impl Geometry {
             rows: Vec::new(),
             links: Vec::new(),
             fluid_count: 0,
+            mirror_y: None,
         };
         // The shape is z-invariant: compute one cross-section.
         let mut section = vec![false; nx * ny];
@@ -329,6 +414,7 @@ impl Geometry {
                     q,
                     next_is_fluid: g.fluid[next],
                     wall_velocity,
+                    mirror: false,
                 });
             }
         }

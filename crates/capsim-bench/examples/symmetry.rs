@@ -1,0 +1,60 @@
+//! The whole tube against its mirrored half (`Symmetry::MirrorY`), same scene, alternated
+//! blocks: `cargo run --release -p capsim-bench --example symmetry -- [diameter] [steps]
+//! [rounds] [threads] [u]`. Prints the best and median ms per step of each, and the largest
+//! r/R difference after all the blocks.
+use capsim_capsule::{CapsuleInTube, CapsuleParams, Symmetry};
+use std::time::Instant;
+
+fn main() {
+    let a: Vec<f64> = std::env::args()
+        .skip(1)
+        .map(|s| s.parse().expect("numbers"))
+        .collect();
+    let d = a.first().copied().unwrap_or(16.0);
+    let steps = a.get(1).copied().unwrap_or(200.0) as usize;
+    let rounds = a.get(2).copied().unwrap_or(3.0) as usize;
+    let threads = a.get(3).copied().unwrap_or(1.0) as usize;
+    let u = a.get(4).copied().unwrap_or(0.01);
+    let make = |symmetry| {
+        CapsuleInTube::<f32>::new(CapsuleParams {
+            resolution: d,
+            r0_over_r: 0.45,
+            threads,
+            lattice_velocity: u,
+            amplitude: 1.0,
+            frequency: 0.05,
+            symmetry,
+            ..Default::default()
+        })
+        .expect("scene")
+    };
+    let mut sims = [make(Symmetry::None), make(Symmetry::MirrorY)];
+    let mut times = [Vec::new(), Vec::new()];
+    for _ in 0..rounds {
+        for (sim, t) in sims.iter_mut().zip(times.iter_mut()) {
+            let t0 = Instant::now();
+            for _ in 0..steps {
+                sim.step().expect("step");
+            }
+            t.push(1e3 * t0.elapsed().as_secs_f64() / steps as f64);
+        }
+    }
+    for (name, (sim, t)) in ["whole", "mirror"]
+        .iter()
+        .zip(sims.iter().zip(times.iter_mut()))
+    {
+        t.sort_by(|a, b| a.total_cmp(b));
+        println!(
+            "{name}: d0 {d}, {threads} thread(s), {} fluid nodes: best {:.3} median {:.3} ms/step",
+            sim.fluid_nodes(),
+            t[0],
+            t[t.len() / 2]
+        );
+    }
+    println!(
+        "|Δ r/R| after {} steps: {:e} (r/R {:.6})",
+        steps * rounds,
+        (sims[0].r_over_r() - sims[1].r_over_r()).abs(),
+        sims[0].r_over_r()
+    );
+}

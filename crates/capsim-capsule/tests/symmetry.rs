@@ -1,0 +1,76 @@
+//! The half tube with a mirror plane (`Symmetry::MirrorY`) gives the whole tube's run.
+
+use capsim_capsule::{CapsuleInTube, CapsuleParams, Symmetry};
+use capsim_lattice::Real;
+
+fn scene(symmetry: Symmetry, viscosity_ratio: f64, threads: usize) -> CapsuleParams {
+    CapsuleParams {
+        resolution: 8.0, // R = 10 (an integer radius: the axis lies on a lattice row)
+        r0_over_r: 0.35,
+        length_over_a0: 6.0,
+        viscosity_ratio,
+        indicator_interval: 3,
+        amplitude: 1.0,
+        frequency: 0.5,
+        threads,
+        symmetry,
+        ..Default::default()
+    }
+}
+
+/// Largest marker distance (Δx) between two runs, and the larger |r/R| difference.
+fn distance<T: Real>(a: &CapsuleInTube<T>, b: &CapsuleInTube<T>) -> (f64, f64) {
+    let d = a
+        .positions()
+        .iter()
+        .zip(b.positions())
+        .map(|(p, q)| (*p - *q).norm())
+        .fold(0.0, f64::max);
+    (d, (a.r_over_r() - b.r_over_r()).abs())
+}
+
+fn compare<T: Real>(lambda: f64, threads: usize, steps: usize) -> (f64, f64, f64) {
+    let mut whole = CapsuleInTube::<T>::new(scene(Symmetry::None, lambda, threads)).unwrap();
+    let mut half = CapsuleInTube::<T>::new(scene(Symmetry::MirrorY, lambda, threads)).unwrap();
+    // About half the lattice (the mirror row counts once).
+    let ratio = half.fluid_nodes() as f64 / whole.fluid_nodes() as f64;
+    assert!((0.5..0.56).contains(&ratio), "{ratio}");
+    let r0 = whole.r_over_r();
+    for _ in 0..steps {
+        whole.step().unwrap();
+        half.step().unwrap();
+    }
+    let (d, dr) = distance(&whole, &half);
+    (d, dr, (whole.r_over_r() - r0).abs())
+}
+
+/// f64: the two runs agree to round-off while the capsule migrates and deforms under
+/// pulsation, with and without a viscosity contrast, on one and two threads (two threads
+/// take the split step).
+#[test]
+fn mirror_symmetry_gives_the_whole_tube_run() {
+    for (lambda, threads) in [(1.0, 1), (1.0, 2), (5.0, 2)] {
+        let (d, dr, moved) = compare::<f64>(lambda, threads, 400);
+        println!("f64 λ {lambda} threads {threads}: max marker distance {d:e} Δx, |Δ r/R| {dr:e}, moved {moved:e}");
+        assert!(moved > 1e-3, "the capsule must migrate: {moved}");
+        assert!(d < 1e-9, "λ {lambda}, {threads} threads: {d:e} Δx");
+    }
+    // f32, the production precision: round-off of f32 sums, far below the discretization.
+    let (d, dr, moved) = compare::<f32>(1.0, 1, 400);
+    println!("f32: max marker distance {d:e} Δx, |Δ r/R| {dr:e}, moved {moved:e}");
+    assert!(
+        d < 1e-5 && dr < 1e-7,
+        "{d:e} Δx, {dr:e} in r/R (moved {moved:e})"
+    );
+}
+
+/// A radius that puts the axis between lattice rows is refused with the reason.
+#[test]
+fn mirror_symmetry_needs_the_axis_on_a_lattice_row() {
+    let p = CapsuleParams {
+        resolution: 6.0, // R = 7.5
+        ..scene(Symmetry::MirrorY, 1.0, 1)
+    };
+    let e = CapsuleInTube::<f32>::new(p).err().unwrap().to_string();
+    assert!(e.contains("mirror symmetry") && e.contains("8.5"), "{e}");
+}
