@@ -79,10 +79,14 @@ pub struct MirrorMarkers {
     upper: Vec<u32>,
     /// Of those, the ones on the plane.
     on_plane: Vec<u32>,
+    /// Where the markers on the plane sit in `upper`.
+    on_plane_slots: Vec<u32>,
     /// (marker below the plane, its partner above).
     lower: Vec<(u32, u32)>,
     /// Positions of `upper`, in that order.
     positions: Vec<Vec3>,
+    /// Their forces (halved on the plane), for the spreading.
+    forces: Vec<Vec3>,
     /// The immersed-boundary scratch for `positions`.
     scratch: Scratch,
 }
@@ -104,6 +108,7 @@ impl MirrorMarkers {
         let tol = 1e-9 * scale;
         let mut upper = Vec::new();
         let mut on_plane = Vec::new();
+        let mut on_plane_slots = Vec::new();
         let mut lower = Vec::new();
         let mut position_of = std::collections::HashMap::new();
         let key = |p: Vec3| {
@@ -114,6 +119,7 @@ impl MirrorMarkers {
             if p.y >= plane - tol {
                 if (p.y - plane).abs() <= tol {
                     on_plane.push(k as u32);
+                    on_plane_slots.push(upper.len() as u32);
                 }
                 upper.push(k as u32);
                 position_of.insert(key(*p), k as u32);
@@ -145,8 +151,10 @@ impl MirrorMarkers {
         Ok(Self {
             plane,
             positions: upper.iter().map(|&k| positions[k as usize]).collect(),
+            forces: Vec::with_capacity(n),
             upper,
             on_plane,
+            on_plane_slots,
             lower,
             scratch: Scratch::new(geom, n, kernel),
         })
@@ -173,9 +181,72 @@ impl MirrorMarkers {
         }
     }
 
-    /// Markers interpolated and moved per step.
+    /// Markers interpolated, moved and spread per step.
     pub fn moving(&self) -> usize {
         self.upper.len()
+    }
+
+    /// Spreads the whole mesh's forces into the half domain from the markers on or above
+    /// the plane only.
+    ///
+    /// With M the reflection y → 2j − y (j = `plane`, a lattice row) and the markers below
+    /// the plane the images M X_p of those above, with forces M F_p:
+    ///
+    /// ```text
+    /// f(n) = Σ_all F_k δ(x_n − X_k) = g(n) + M g(M n),   g(n) = Σ_upper F'_k δ(x_n − X_k),
+    /// ```
+    ///
+    /// because δ(x_n − M X_p) = δ(M x_n − X_p) (the kernel is even in y, and the near-wall
+    /// renormalization is mirror-symmetric). F' is F, halved on the plane (such a marker is
+    /// its own image; its F_y vanishes by symmetry). g is spread over the whole box; a
+    /// marker at y ≥ j reaches the rows ≥ j − 1 (support half-width ≤ 2), so the fold adds
+    /// M g of row j − 1 to row j + 1 and of row j to itself, and clears row j − 1 (the lattice
+    /// never reads it). Every node the fold writes was written by the spread (a marker that
+    /// reaches (x, j − 1, z) reaches (x, j + 1, z)), so [`clear_spread`] still zeroes it.
+    fn spread<T: Real>(
+        &mut self,
+        field: &mut [Vec<T>; 3],
+        forces: &[Vec3],
+        whole: &[Vec3],
+        geom: &Geometry,
+        ibm: &IbmParams,
+    ) -> Result<(), CapsuleError> {
+        // The volume correction moved every marker since the interpolation.
+        self.gather(whole);
+        self.forces.clear();
+        self.forces
+            .extend(self.upper.iter().map(|&k| forces[k as usize]));
+        for &slot in &self.on_plane_slots {
+            self.forces[slot as usize] = self.forces[slot as usize] * 0.5;
+        }
+        clear_spread(field, &mut self.scratch);
+        spread(
+            field,
+            &mut self.scratch,
+            &self.forces,
+            &self.positions,
+            geom,
+            ibm,
+        )?;
+        let j = self.plane as usize;
+        let [fx, fy, fz] = field;
+        for z in 0..geom.nz {
+            for x in 0..geom.nx {
+                let below = geom.index(x, j - 1, z);
+                let on = geom.index(x, j, z);
+                let above = geom.index(x, j + 1, z);
+                fx[above] = fx[above] + fx[below];
+                fy[above] = fy[above] - fy[below];
+                fz[above] = fz[above] + fz[below];
+                fx[on] = fx[on] + fx[on];
+                fy[on] = T::ZERO;
+                fz[on] = fz[on] + fz[on];
+                for f in [&mut *fx, &mut *fy, &mut *fz] {
+                    f[below] = T::ZERO;
+                }
+            }
+        }
+        Ok(())
     }
 }
 
@@ -386,15 +457,20 @@ fn forces_and_spread<T: Real>(
         r.add(state.forces, state.positions);
     }
     let t3 = std::time::Instant::now();
-    clear_spread(field, state.scratch);
-    spread(
-        field,
-        state.scratch,
-        state.forces,
-        state.positions,
-        geom,
-        ibm,
-    )?;
+    match state.mirror.as_deref_mut() {
+        Some(m) => m.spread(field, state.forces, state.positions, geom, ibm)?,
+        None => {
+            clear_spread(field, state.scratch);
+            spread(
+                field,
+                state.scratch,
+                state.forces,
+                state.positions,
+                geom,
+                ibm,
+            )?;
+        }
+    }
     let t4 = std::time::Instant::now();
     times.volume += (t2 - t1).as_secs_f64();
     times.membrane += (t3 - t2).as_secs_f64();
@@ -1513,7 +1589,11 @@ impl<T: Real> CapsuleInTube<T> {
         self.fluid.restore_state(&state.fluid)?;
         // The next step clears the restored spread before spreading anew.
         if let Some(field) = self.fluid.force_field_mut() {
-            capsim_ibm::adopt_spread(field, &mut self.scratch);
+            let scratch = match self.mirror.as_mut() {
+                Some(m) => &mut m.scratch,
+                None => &mut self.scratch,
+            };
+            capsim_ibm::adopt_spread(field, scratch);
         }
         self.positions.copy_from_slice(&state.positions);
         self.forcing = state.forcing;
