@@ -364,7 +364,53 @@ fn multi_fidelity_scan(
     Ok(Some(p))
 }
 
+/// FMU parameters that set the numerics (a search given any of them keeps them as given).
+const NUMERICS: [&str; 5] = [
+    "preset",
+    "resolution",
+    "lattice_velocity",
+    "rk4",
+    "double_precision",
+];
+
+/// The search's numerics when none are given and the FMU has capsim's `preset` parameter:
+/// the `fine` preset (resolution 16, u = 0.01) refined by Brent after a scan with `fast`
+/// (resolution 8). At A = 1 the `fast` scan picks the same bracket as the `balanced` and the
+/// `fine` scans ([2.2e-2, 1.0e-1]), so the answer is the `fine` one, f_opt = 0.0481
+/// (docs/optimizer.md, session 9), in about 12 minutes on 2 cores. `--preset balanced`
+/// gives the FMU's own defaults (resolution 12, single fidelity, about 5 minutes).
+fn default_numerics(a: &SearchArgs) -> Result<SearchArgs> {
+    let given = a.common.preset.is_some()
+        || a.common.resolution.is_some()
+        || a.scan_preset.is_some()
+        || a.scan_resolution.is_some()
+        || a.common
+            .set
+            .iter()
+            .any(|(k, _)| NUMERICS.contains(&k.as_str()));
+    if given {
+        return Ok(a.clone());
+    }
+    let fmu_path = match &a.common.fmu {
+        Some(p) => p.clone(),
+        None => default_fmu()?,
+    };
+    let has_presets = fmi2_host::Fmu::open(&fmu_path).ok().is_some_and(|f| {
+        f.model_description()
+            .variable("preset")
+            .and_then(|v| v.max.as_deref()?.parse::<f64>().ok())
+            .is_some_and(|max| max >= 3.0)
+    });
+    let mut out = a.clone();
+    if has_presets {
+        out.common.preset = Some("fine".into());
+        out.scan_preset = Some("fast".into());
+    }
+    Ok(out)
+}
+
 fn run_search(a: &SearchArgs) -> Result<()> {
+    let a = &default_numerics(a)?;
     let s = setup(&a.common)?;
     let scan_params = multi_fidelity_scan(&s.params, a.scan_resolution, a.scan_preset.as_deref())?;
     let cfg = SearchConfig {

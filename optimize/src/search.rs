@@ -140,6 +140,9 @@ pub struct Evaluator<'a> {
     cache_warned: AtomicBool,
     observer: Option<&'a (dyn Fn(&Evaluation) + Sync)>,
     serial_threads: Option<usize>,
+    /// Cache keys of the runs [`Evaluator::prefetch`] made: an evaluation that finds one is
+    /// not reported as coming from the cache (it ran in this search).
+    prefetched: Mutex<std::collections::HashSet<String>>,
 }
 
 impl<'a> Evaluator<'a> {
@@ -154,6 +157,7 @@ impl<'a> Evaluator<'a> {
             cache_warned: AtomicBool::new(false),
             observer: None,
             serial_threads: None,
+            prefetched: Mutex::new(std::collections::HashSet::new()),
         }
     }
 
@@ -331,6 +335,25 @@ impl<'a> Evaluator<'a> {
         })
     }
 
+    /// Runs (A, f*) with `params` into the cache, up to `t_max`, without recording an
+    /// evaluation: a later [`Evaluator::evaluate`] of the same point with any t_max the
+    /// run answers finds it there (a crossing at T* answers every t_max ≥ T*).
+    pub fn prefetch(
+        &self,
+        amplitude: f64,
+        frequency: f64,
+        params: &BTreeMap<String, f64>,
+        t_max: f64,
+    ) {
+        let (_, _, cached) = self.run(amplitude, frequency, params, t_max, None);
+        if !cached {
+            self.prefetched
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .insert(self.key(amplitude, frequency, params));
+        }
+    }
+
     /// One evaluation of the ratio at (A, f*) for a fidelity.
     pub fn evaluate(
         &self,
@@ -344,6 +367,13 @@ impl<'a> Evaluator<'a> {
             Phase::Scan | Phase::Sweep => None,
         };
         let (out, wall_s, cached) = self.run(amplitude, frequency, &fid.params, fid.t_max, threads);
+        // A run prefetched in this search is this search's work, not the cache's.
+        let cached = cached
+            && !self
+                .prefetched
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .contains(&self.key(amplitude, frequency, &fid.params));
         let (migration_time, ratio, status, reason, path_length) = match &out {
             Ok(r) => match r.migration_time {
                 Some(t) if t.is_finite() && t >= 0.0 => (
@@ -600,6 +630,19 @@ pub struct SearchResult {
     pub termination: String,
 }
 
+/// The first two points at which argmin's `BrentOpt` on [lo, hi] evaluates the objective,
+/// whatever its values: u1 = lo + c (hi − lo) (`init`), then, because its step memory e
+/// starts at 0, a golden-section step u2 = u1 + c (hi − u1) (u1 lies below the midpoint),
+/// with c = (3 − √5)/2, written with the same floating-point operations (argmin 0.11,
+/// `solver/brent/brentopt.rs`). Test `brent_opening_is_where_brent_starts` checks it
+/// against the solver.
+pub fn brent_opening(lo: f64, hi: f64) -> [f64; 2] {
+    let c = (3f64 - 5f64.sqrt()) / 2f64;
+    let u1 = lo + c * (hi - lo);
+    let u2 = u1 + c * (hi - u1);
+    [u1, u2]
+}
+
 /// Evaluate `f` at every item with up to `jobs` threads; results in input order.
 pub fn parallel_map<T, R, F>(jobs: usize, items: &[T], f: F) -> Vec<R>
 where
@@ -699,18 +742,11 @@ impl SearchConfig {
     }
 }
 
-/// One job of a multi-fidelity scan's pool.
-enum ScanJob {
-    /// The refinement's baseline.
-    Baseline(Result<Fidelity, SearchError>),
-    /// One scan point.
-    Point(Evaluation),
-}
-
 /// Run the whole search: baseline(s), scan in parallel, Brent in the best bracket.
 ///
 /// With a separate scan fidelity and more than one job, the refinement's baseline runs
-/// beside the scan, as one job of its pool (it is not needed before Brent starts).
+/// beside the scan on one job (it is not needed before Brent starts), and Brent's first two
+/// points run on the other jobs as soon as the scan has given the bracket.
 pub fn search(eval: &Evaluator<'_>, cfg: &SearchConfig) -> Result<SearchResult, SearchError> {
     cfg.check()?;
     let start = Instant::now();
@@ -721,31 +757,38 @@ pub fn search(eval: &Evaluator<'_>, cfg: &SearchConfig) -> Result<SearchResult, 
     let (refine, scan, scanned) = match &cfg.scan_params {
         Some(p) if *p != cfg.params && cfg.run.jobs > 1 => {
             // Multi-fidelity with parallel jobs: the refinement's baseline (the longest
-            // run of the search) does not need the scan, so it runs as the first job of
-            // the scan's pool instead of before it, with the scan's threads per job. The
-            // scan's own baseline runs first: its points need its T*_steady.
+            // run of the search) does not need the scan, so it runs beside it on one job,
+            // with the scan's threads per job, while the other jobs run the scan. The
+            // scan's own baseline runs first: its points need its T*_steady. Once the scan
+            // is done, Brent's first two points follow from the bracket alone (see
+            // `brent_opening`), so the free jobs run them while the baseline is still
+            // going; Brent then finds them in the cache.
             let scan = cfg.run.fidelity(eval, p)?;
-            let jobs: Vec<Option<f64>> = std::iter::once(None)
-                .chain(xs.iter().map(|&x| Some(x)))
-                .collect();
-            let mut out = parallel_map(cfg.run.jobs, &jobs, |job| match job {
-                None => ScanJob::Baseline(cfg.run.fidelity_with_threads(eval, &cfg.params, None)),
-                Some(x) => {
-                    ScanJob::Point(eval.evaluate(Phase::Scan, cfg.amplitude, 10f64.powf(*x), &scan))
+            // The refinement's t_max is not known before its baseline: run the opening to
+            // twice the scan's (a crossing answers any t_max above it; a run that does not
+            // cross by then is run again by Brent if its t_max is longer).
+            let t_opening = cfg
+                .run
+                .t_max
+                .unwrap_or((2.0 * scan.t_max).min(cfg.run.t_max_cap));
+            std::thread::scope(|s| {
+                let baseline = s.spawn(|| cfg.run.fidelity_with_threads(eval, &cfg.params, None));
+                let scanned = parallel_map(cfg.run.jobs - 1, &xs, |&x| {
+                    eval.evaluate(Phase::Scan, cfg.amplitude, 10f64.powf(x), &scan)
+                });
+                if scanned.iter().any(|e| e.status == EvalStatus::Ok) {
+                    let ys: Vec<f64> = scanned.iter().map(|e| e.ratio).collect();
+                    let (_, lo, hi) = best_bracket(&xs, &ys);
+                    let opening = brent_opening(lo, hi);
+                    parallel_map(cfg.run.jobs - 1, &opening, |&x| {
+                        eval.prefetch(cfg.amplitude, 10f64.powf(x), &cfg.params, t_opening)
+                    });
                 }
-            })
-            .into_iter();
-            let refine = match out.next() {
-                Some(ScanJob::Baseline(r)) => r?,
-                _ => unreachable!("the first job is the refinement's baseline"),
-            };
-            let scanned = out
-                .map(|j| match j {
-                    ScanJob::Point(e) => e,
-                    ScanJob::Baseline(_) => unreachable!("one baseline job"),
-                })
-                .collect::<Vec<_>>();
-            (refine, scan, scanned)
+                let refine = baseline
+                    .join()
+                    .unwrap_or_else(|p| std::panic::resume_unwind(p))?;
+                Ok::<_, SearchError>((refine, scan, scanned))
+            })?
         }
         _ => {
             let refine = cfg.run.fidelity(eval, &cfg.params)?;

@@ -410,13 +410,32 @@ fn with_two_jobs_the_fine_baseline_runs_beside_the_coarse_scan() {
             assert_eq!(calls[fine_baseline].2, None);
         }
         // Brent's runs come after the whole scan, at the fine fidelity, serial threads.
+        // With two jobs its first two points (known from the bracket alone) run first, on
+        // the free job while the fine baseline runs, with the model's default threads; Brent
+        // then finds them in the cache.
         let last_scan = calls
             .iter()
             .rposition(|&(fine, a, _)| !fine && a > 0.0)
             .unwrap();
-        assert!(calls[last_scan + 1..]
+        let opening = if jobs == 1 { 0 } else { 2 };
+        let after = &calls[last_scan + 1..];
+        assert!(after[..opening]
+            .iter()
+            .all(|&(fine, a, t)| fine && a > 0.0 && t.is_none()));
+        assert!(after[opening..]
             .iter()
             .all(|&(fine, a, t)| fine && a > 0.0 && t == Some(2)));
+        // Every refinement point ran in this search (none is reported as a cache hit) and
+        // no run is wasted: as many fine pulsatile runs as Brent evaluates.
+        let refine: Vec<bool> = eval
+            .evaluations()
+            .iter()
+            .filter(|e| e.phase == capsim_opt::search::Phase::Refine)
+            .map(|e| e.cached)
+            .collect();
+        assert!(refine.len() > 3, "{refine:?}");
+        assert!(refine.iter().all(|&c| !c), "{refine:?}");
+        assert_eq!(after.len(), refine.len(), "{calls:?}");
     }
     // The same answer either way.
     assert_eq!(results[0].f_opt, results[1].f_opt);
@@ -571,4 +590,32 @@ fn one_at_a_time_phases_ask_for_all_threads() {
     );
     assert_eq!(serial, r.simulations - parallel);
     assert_eq!(seen[0], (0.0, Some(2)), "the baseline runs alone");
+}
+
+/// `brent_opening` is where argmin's BrentOpt evaluates first and second, bit for bit.
+#[test]
+fn brent_opening_is_where_brent_starts() {
+    use argmin::core::{CostFunction, Executor};
+    use argmin::solver::brent::BrentOpt;
+    struct Record<'a>(&'a std::sync::Mutex<Vec<f64>>);
+    impl CostFunction for Record<'_> {
+        type Param = f64;
+        type Output = f64;
+        fn cost(&self, x: &f64) -> Result<f64, argmin::core::Error> {
+            self.0.lock().unwrap().push(*x);
+            Ok((x + 1.3).powi(2) + 0.1 * (5.0 * x).sin())
+        }
+    }
+    for (lo, hi) in [(-1.6549, -0.98238), (-3.0, -2.3), (0.1, 0.7)] {
+        let seen = std::sync::Mutex::new(Vec::new());
+        let solver = BrentOpt::new(lo, hi).set_tolerance(f64::EPSILON.sqrt(), 0.01);
+        Executor::new(Record(&seen), solver)
+            .configure(|s| s.max_iters(40))
+            .run()
+            .unwrap();
+        let seen = seen.into_inner().unwrap();
+        let [u1, u2] = capsim_opt::search::brent_opening(lo, hi);
+        assert_eq!(seen[0].to_bits(), u1.to_bits(), "[{lo}, {hi}]: {seen:?}");
+        assert_eq!(seen[1].to_bits(), u2.to_bits(), "[{lo}, {hi}]: {seen:?}");
+    }
 }

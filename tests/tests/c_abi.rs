@@ -327,6 +327,36 @@ fn illegal_calls_are_errors_with_a_reason_and_reset_recovers() {
     }
 }
 
+/// `symmetry` takes 0–2; the mirrored half (2) of a tube whose axis lies between lattice rows
+/// (resolution 6: R = 7.5) fails at initialization with the reason, and 0 (automatic) runs the
+/// same scene on the whole tube.
+#[test]
+fn symmetry_codes_and_the_mirror_plane_condition() {
+    let fmu = open();
+    let mut i = fmu.instantiate("symmetry", false).unwrap();
+    tiny(&mut i);
+    assert!(i.set_integer("symmetry", 3).is_err());
+    i.reset().unwrap();
+    tiny(&mut i);
+    assert!(i.set_integer("symmetry", -1).is_err());
+    i.reset().unwrap();
+    tiny(&mut i);
+    i.set_integer("symmetry", 2).unwrap();
+    let err = i.initialize(0.0, None).unwrap_err().to_string();
+    let logs: Vec<String> = i.log_messages().iter().map(|m| m.message.clone()).collect();
+    assert!(
+        logs.iter()
+            .any(|m| m.contains("mirror symmetry") && m.contains("8.5")),
+        "{err} / {logs:?}"
+    );
+    let mut auto = fmu.instantiate("symmetry-auto", false).unwrap();
+    tiny(&mut auto);
+    auto.set_integer("symmetry", 0).unwrap();
+    auto.initialize(0.0, None).unwrap();
+    auto.do_step(0.0, 0.05).unwrap();
+    assert!(auto.get_real("r_over_R").unwrap().is_finite());
+}
+
 #[test]
 fn value_references_and_bad_values() {
     let fmu = open();

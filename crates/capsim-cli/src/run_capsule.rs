@@ -154,6 +154,17 @@ fn drive<T: Real>(
 ) -> Result<()> {
     let p = params(scene, c, plan);
     let mut sim = CapsuleInTube::<T>::new(p).context("cannot set up the capsule scene")?;
+    match sim.fluid().geometry().mirror_y {
+        Some(j) => println!(
+            "  lattice: the half tube y ≥ axis (mirror plane at row {j}, numerics.symmetry = {}): {} fluid nodes",
+            match scene.numerics.symmetry {
+                capsim_capsule::Symmetry::MirrorY => "\"mirror-y\"",
+                _ => "\"auto\"",
+            },
+            sim.fluid_nodes()
+        ),
+        None => println!("  lattice: the whole tube, {} fluid nodes", sim.fluid_nodes()),
+    }
     let physical = sim
         .units()
         .physical(scene.physical)

@@ -806,6 +806,18 @@ mod tests {
     }
 
     #[test]
+    fn symmetry_is_a_scene_key() {
+        use capsim_capsule::Symmetry;
+        assert_eq!(Scene::default().numerics.symmetry, Symmetry::Auto);
+        let s = Scene::parse("[numerics]\nsymmetry = \"none\"\n", "t").unwrap();
+        assert_eq!(s.numerics.symmetry, Symmetry::None);
+        let s = Scene::parse("[numerics]\nsymmetry = \"mirror-y\"\n", "t").unwrap();
+        assert_eq!(s.numerics.symmetry, Symmetry::MirrorY);
+        let e = Scene::parse("[numerics]\nsymmetry = \"half\"\n", "t").unwrap_err();
+        assert!(e.to_string().contains("half"), "{e}");
+    }
+
+    #[test]
     fn unknown_key_is_named() {
         let e = Scene::parse("[flow]\nreynold = 0.2\n", "t").unwrap_err();
         assert!(e.to_string().contains("reynold"), "{e}");
