@@ -502,6 +502,12 @@ fn run_search(a: &SearchArgs) -> Result<()> {
                 a.f_min, a.f_max
             );
         }
+        if result.at_bracket_edge {
+            eprintln!(
+                "warning: the optimum is at the edge of the scan's bracket [{:.4e}, {:.4e}]: the refinement's minimum may lie outside it; rerun with a scan closer to the refinement (e.g. --scan-preset balanced, or no --scan-preset)",
+                result.bracket[0], result.bracket[1]
+            );
+        }
         println!("{}", serde_json::to_string(&json)?);
     } else {
         println!();
@@ -536,6 +542,12 @@ fn run_search(a: &SearchArgs) -> Result<()> {
             println!(
                 "warning: the optimum is at the edge of [{}, {}]; the minimum may lie outside: widen --f-min/--f-max",
                 a.f_min, a.f_max
+            );
+        }
+        if result.at_bracket_edge {
+            println!(
+                "warning: the optimum is at the edge of the scan's bracket [{:.4e}, {:.4e}]: the refinement's minimum may lie outside it; rerun with a scan closer to the refinement (e.g. --scan-preset balanced, or no --scan-preset)",
+                result.bracket[0], result.bracket[1]
             );
         }
         println!("report       = {}", a.common.report.display());

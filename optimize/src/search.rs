@@ -597,6 +597,10 @@ pub struct SearchResult {
     /// The optimum lies within the tolerance of f_min or f_max: the true minimum may be
     /// outside the range (widen it).
     pub at_range_edge: bool,
+    /// Multi-fidelity only: the answer lies within the tolerance of an end of the scan's
+    /// bracket (not of the range), so the refinement's minimum may lie outside it (the scan's
+    /// fidelity placed it elsewhere): rerun with a closer scan fidelity.
+    pub at_bracket_edge: bool,
     /// The optimum is a scan point (at the range's edge, which Brent does not evaluate),
     /// not a Brent iterate.
     pub from_scan: bool,
@@ -849,6 +853,12 @@ pub fn search(eval: &Evaluator<'_>, cfg: &SearchConfig) -> Result<SearchResult, 
     }
     let (x_lo, x_hi) = (cfg.f_min.log10(), cfg.f_max.log10());
     let at_range_edge = x_opt - x_lo <= cfg.tolerance_log10 || x_hi - x_opt <= cfg.tolerance_log10;
+    // A refinement at another fidelity than the scan relies on the scan's bracket: an
+    // answer at one of its ends (not the range's) says the refinement's minimum may lie
+    // outside it.
+    let at_bracket_edge = scan != refine
+        && !at_range_edge
+        && (x_opt - lo <= cfg.tolerance_log10 || hi - x_opt <= cfg.tolerance_log10);
 
     let all = eval.evaluations();
     let mine = &all[evals_before..];
@@ -867,6 +877,7 @@ pub fn search(eval: &Evaluator<'_>, cfg: &SearchConfig) -> Result<SearchResult, 
         log10_f_opt: x_opt,
         ratio_at_opt,
         at_range_edge,
+        at_bracket_edge,
         from_scan,
         t_star_at_opt,
         amplitude: cfg.amplitude,

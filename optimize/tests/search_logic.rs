@@ -619,3 +619,38 @@ fn brent_opening_is_where_brent_starts() {
         assert_eq!(seen[1].to_bits(), u2.to_bits(), "[{lo}, {hi}]: {seen:?}");
     }
 }
+
+/// A scan whose minimum lies a decade away from the refinement's brackets the wrong place:
+/// Brent's answer sits at the bracket's end and the result says so; a scan at the
+/// refinement's own minimum does not.
+#[test]
+fn a_misplaced_scan_bracket_is_flagged() {
+    for (shift, flagged) in [(1.0, true), (0.15, false)] {
+        let sim = FnSimulator::new("mf-far", move |req: &SimRequest| {
+            let res = req.params.get("resolution").copied().unwrap_or(12.0);
+            let s = if res < 12.0 { shift } else { 0.0 };
+            let x = req.frequency.log10();
+            let k = 1.0 + req.amplitude * 0.8 * (-((x + 2.0 - s) / 0.3).powi(2)).exp();
+            Ok(SimResult {
+                migration_time: Some((res / 4.0) / k),
+                path_length: None,
+                peak_d12: None,
+            })
+        });
+        let params = |r: f64| BTreeMap::from([("resolution".to_string(), r)]);
+        let cfg = SearchConfig {
+            params: params(12.0),
+            scan_params: Some(params(6.0)),
+            run: RunSettings {
+                jobs: 2,
+                ..RunSettings::default()
+            },
+            ..SearchConfig::default()
+        };
+        let cache = Cache::in_memory();
+        let eval = Evaluator::new(&sim, &cache, 0.05);
+        let r = search(&eval, &cfg).unwrap();
+        assert_eq!(r.at_bracket_edge, flagged, "shift {shift}: {r:?}");
+        assert!(!r.at_range_edge);
+    }
+}
