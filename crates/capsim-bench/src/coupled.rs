@@ -26,8 +26,11 @@ pub struct CoupledResult {
     pub resolution: f64,
     /// Membrane markers.
     pub markers: usize,
-    /// Fluid nodes.
+    /// Fluid nodes the lattice updates.
     pub fluid_nodes: usize,
+    /// The lattice domain: "half" (the scene's default `Symmetry::Auto` takes the mirrored
+    /// half tube wherever the radius is an integer, as at every diameter here) or "whole".
+    pub lattice: String,
     /// Threads of the fluid (and the coupling).
     pub threads: usize,
     /// Steps per block.
@@ -91,6 +94,11 @@ pub fn measure(resolution: f64, threads: usize, steps: usize, rounds: usize) -> 
         resolution,
         markers: sim.positions().len(),
         fluid_nodes: sim.fluid_nodes(),
+        lattice: if sim.fluid().geometry().mirror_y.is_some() {
+            "half".into()
+        } else {
+            "whole".into()
+        },
         threads,
         steps_per_block: steps,
         rounds,

@@ -195,14 +195,15 @@ impl BenchReport {
             s,
             "### Coupled step (capsule scene, f32, rk4-linear; blocks alternated, median)\n"
         );
-        let _ = writeln!(s, "| capsule diameter | markers | fluid nodes | threads | fluid step alone ms | coupled, plain ms | coupled, split ms | non-fluid share plain | non-fluid share split |");
-        let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|");
+        let _ = writeln!(s, "| capsule diameter | markers | lattice | fluid nodes | threads | fluid step alone ms | coupled, plain ms | coupled, split ms | non-fluid share plain | non-fluid share split |");
+        let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|");
         for c in &self.coupled {
             let _ = writeln!(
                 s,
-                "| {} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.1} % | {:.1} % |",
+                "| {} | {} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.1} % | {:.1} % |",
                 c.resolution,
                 c.markers,
+                c.lattice,
                 c.fluid_nodes,
                 c.threads,
                 c.fluid_ms,
