@@ -567,6 +567,17 @@ impl Scene {
             });
         }
         range("numerics.threads", n.threads as f64, 0.0, 256.0, Closed)?;
+        if n.symmetry == capsim_capsule::Symmetry::MirrorY
+            && (self.kind == SceneKind::Shear || self.capsule.is_none())
+        {
+            return Err(SceneError::Constraint {
+                key: "numerics.symmetry",
+                value: 2.0,
+                message: "\"mirror-y\" applies to tube scenes with a capsule (the mirror plane \
+                          runs through the axis and the capsule's centre); remove it here"
+                    .into(),
+            });
+        }
         range("run.end_time", r.end_time, 0.0, 1.0e5, Open)?;
         range("run.output_interval", r.output_interval, 0.0, 1.0e5, Open)?;
         if !(r.vtk_interval.is_finite() && (0.0..=1.0e5).contains(&r.vtk_interval)) {
@@ -815,6 +826,20 @@ mod tests {
         assert_eq!(s.numerics.symmetry, Symmetry::MirrorY);
         let e = Scene::parse("[numerics]\nsymmetry = \"half\"\n", "t").unwrap_err();
         assert!(e.to_string().contains("half"), "{e}");
+        // Where there is no capsule (or a shear scene) there is no mirror plane to take.
+        let s = Scene::parse(
+            "[numerics]\nsymmetry = \"mirror-y\"\n[capsule]\nr0_over_r = 0.4\n",
+            "t",
+        )
+        .unwrap();
+        assert!(s.plan().is_ok());
+        let mut fluid_only = s.clone();
+        fluid_only.capsule = None;
+        let e = fluid_only.plan().unwrap_err().to_string();
+        assert!(
+            e.contains("numerics.symmetry") && e.contains("capsule"),
+            "{e}"
+        );
     }
 
     #[test]
