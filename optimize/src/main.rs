@@ -48,8 +48,11 @@ struct Common {
     resolution: Option<u32>,
     /// Accuracy preset of the capsim FMU: fast (resolution 8, Euler), balanced (12, RK4: the
     /// FMU's defaults) or fine (16, RK4, u = 0.01: f_opt = 0.048 at A = 1, in the paper's
-    /// range, in about 45 min on 2 cores); shorthand for --set preset=1|2|3. Each preset's
-    /// measured error and cost: docs/accuracy.md.
+    /// range); shorthand for --set preset=1|2|3. Each preset's measured error and cost:
+    /// docs/accuracy.md. A search given no numerics at all (no preset, resolution, scan
+    /// options, nor --set of preset, resolution, lattice_velocity, rk4, double_precision)
+    /// runs --preset fine --scan-preset fast with a capsim FMU (about 10 minutes on 2
+    /// cores, docs/optimizer.md).
     #[arg(long, value_name = "NAME", value_parser = ["fast", "balanced", "fine"])]
     preset: Option<String>,
     /// Shorthand for --set threads=N (solver threads inside one simulation).
