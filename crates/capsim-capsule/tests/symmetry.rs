@@ -74,3 +74,37 @@ fn mirror_symmetry_needs_the_axis_on_a_lattice_row() {
     let e = CapsuleInTube::<f32>::new(p).err().unwrap().to_string();
     assert!(e.contains("mirror symmetry") && e.contains("8.5"), "{e}");
 }
+
+/// A saved half-tube state (checkpoint, FMU state) continues bit-identically, on another
+/// thread count and in place, as a whole-tube one does (`state.rs`).
+#[test]
+fn mirrored_state_continues_bit_identically() {
+    let bits = |sim: &CapsuleInTube<f32>| -> Vec<u64> {
+        sim.positions()
+            .iter()
+            .flat_map(|p| [p.x.to_bits(), p.y.to_bits(), p.z.to_bits()])
+            .chain([sim.r_over_r().to_bits()])
+            .collect()
+    };
+    let run = |sim: &mut CapsuleInTube<f32>, n: usize| {
+        for _ in 0..n {
+            sim.step().unwrap();
+        }
+    };
+    let mut a = CapsuleInTube::<f32>::new(scene(Symmetry::Auto, 1.0, 1)).unwrap();
+    assert!(
+        a.fluid().geometry().mirror_y.is_some(),
+        "resolution 8 takes the half"
+    );
+    run(&mut a, 40);
+    let saved = a.save_state();
+    run(&mut a, 41);
+    let mut b = CapsuleInTube::<f32>::from_state(&saved, 2).unwrap();
+    run(&mut b, 41);
+    assert_eq!(bits(&a), bits(&b));
+    let mut c = CapsuleInTube::<f32>::new(scene(Symmetry::Auto, 1.0, 1)).unwrap();
+    run(&mut c, 7);
+    c.restore_state(&saved).unwrap();
+    run(&mut c, 41);
+    assert_eq!(bits(&a), bits(&c));
+}
