@@ -84,3 +84,39 @@ fn the_real_fmu_runs_end_to_end_at_the_coarsest_resolution() {
     assert_eq!(second["simulations"].as_u64(), Some(0));
     assert_eq!(second["f_opt"].as_f64(), Some(f_opt));
 }
+
+/// With no numerics on the command line the search takes the `fine` preset after a `fast`
+/// scan (the README's main job); any numerics given keep the search as asked. Checked from
+/// the header and the error of a run whose t_max is too short for any crossing (so the
+/// test does not run the ten-minute search).
+#[test]
+fn with_no_numerics_the_search_is_fine_after_a_fast_scan() {
+    let fmu = common::package_fmu(false);
+    let dir = tempfile::tempdir().unwrap();
+    let report = dir.path().join("report");
+    let run = |extra: &[&str]| {
+        let mut args = vec![
+            "--fmu",
+            fmu.to_str().unwrap(),
+            "--report",
+            report.to_str().unwrap(),
+            "--t-max",
+            "0.01",
+            "--fresh",
+        ];
+        args.extend_from_slice(extra);
+        let out = Command::new(env!("CARGO_BIN_EXE_capsim-opt"))
+            .args(&args)
+            .output()
+            .unwrap();
+        assert!(!out.status.success());
+        String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr)
+    };
+    let default = run(&[]);
+    // The header names the refinement's preset (3 = fine); the first run is the scan's
+    // baseline at preset 1 (fast), which cannot cross by t_max.
+    assert!(default.contains("preset=3"), "{default}");
+    assert!(default.contains("(A = 0, preset=1)"), "{default}");
+    let given = run(&["--resolution", "4"]);
+    assert!(!given.contains("preset="), "{given}");
+}
