@@ -66,6 +66,30 @@ pub struct CoupledState<'a> {
     pub mirror: Option<&'a mut MirrorMarkers>,
 }
 
+impl CoupledState<'_> {
+    /// The markers that read the fluid, with their scratch: all of them, or on a half domain
+    /// those on or above the mirror plane (copied from the whole mesh when `gather`).
+    fn moving(&mut self, gather: bool) -> (&mut [Vec3], &mut Scratch) {
+        match self.mirror.as_deref_mut() {
+            Some(m) => {
+                if gather {
+                    m.gather(self.positions);
+                }
+                (&mut m.positions, &mut m.scratch)
+            }
+            None => (&mut *self.positions, &mut *self.scratch),
+        }
+    }
+
+    /// After [`CoupledState::moving`]'s markers moved: on a half domain, write them back
+    /// and set the others to their mirror images.
+    fn moved(&mut self) {
+        if let Some(m) = self.mirror.as_deref() {
+            m.scatter(self.positions);
+        }
+    }
+}
+
 /// The markers of a capsule that is symmetric about the mirror plane y = `plane`
 /// ([`Symmetry::MirrorY`]): only those on or above the plane are interpolated and moved;
 /// each one below is then set to the mirror image of its partner, (x, 2·plane − y, z), and
@@ -406,32 +430,9 @@ fn couple_on_this_thread<T: Real>(
 ) -> Result<(), CapsuleError> {
     let t0 = std::time::Instant::now();
     let source = whole_tube_velocity(&*fluid, uniform_force);
-    match state.mirror.as_deref_mut() {
-        Some(m) => {
-            m.gather(state.positions);
-            advect_markers(
-                &mut m.positions,
-                &mut m.scratch,
-                &source,
-                geom,
-                ibm,
-                1.0,
-                integrator,
-            )?;
-            m.scatter(state.positions);
-        }
-        None => {
-            advect_markers(
-                state.positions,
-                state.scratch,
-                &source,
-                geom,
-                ibm,
-                1.0,
-                integrator,
-            )?;
-        }
-    }
+    let (positions, scratch) = state.moving(true);
+    advect_markers(positions, scratch, &source, geom, ibm, 1.0, integrator)?;
+    state.moved();
     times.interpolate_move += t0.elapsed().as_secs_f64();
     let field = fluid
         .force_field_mut()
@@ -500,15 +501,8 @@ impl<T: Real> Overlap<T> for SplitCoupling<'_, '_> {
     fn after_held(&mut self, fluid: &Fluid<T>) {
         let t0 = std::time::Instant::now();
         let source = whole_tube_velocity(fluid, self.uniform_force);
-        let state = &mut self.state;
-        let prepared = match state.mirror.as_deref_mut() {
-            Some(m) => {
-                m.gather(state.positions);
-                prepare_advection(&m.positions, &mut m.scratch, &source, self.geom, self.ibm)
-            }
-            None => prepare_advection(state.positions, state.scratch, &source, self.geom, self.ibm),
-        };
-        if let Err(e) = prepared {
+        let (positions, scratch) = self.state.moving(true);
+        if let Err(e) = prepare_advection(positions, scratch, &source, self.geom, self.ibm) {
             self.result = Err(e.into());
         }
         self.times.interpolate_move += t0.elapsed().as_secs_f64();
@@ -519,29 +513,17 @@ impl<T: Real> Overlap<T> for SplitCoupling<'_, '_> {
             return;
         }
         let t0 = std::time::Instant::now();
-        let state = &mut self.state;
-        let moved = match state.mirror.as_deref_mut() {
-            Some(m) => {
-                let moved = advect_prepared(
-                    &mut m.positions,
-                    &mut m.scratch,
-                    self.geom,
-                    self.ibm,
-                    1.0,
-                    self.integrator,
-                );
-                m.scatter(state.positions);
-                moved
-            }
-            None => advect_prepared(
-                state.positions,
-                state.scratch,
-                self.geom,
-                self.ibm,
-                1.0,
-                self.integrator,
-            ),
-        };
+        // The moving markers as `after_held` gathered them (nothing moved since).
+        let (positions, scratch) = self.state.moving(false);
+        let moved = advect_prepared(
+            positions,
+            scratch,
+            self.geom,
+            self.ibm,
+            1.0,
+            self.integrator,
+        );
+        self.state.moved();
         self.times.interpolate_move += t0.elapsed().as_secs_f64();
         self.result = match (moved, field) {
             (Err(e), _) => Err(e.into()),
