@@ -453,16 +453,20 @@ capsim-opt minimizes T*(A, f*)/T*_steady. At A = 1, f* = 0.01, per resolution:
     m
 }
 
-/// The accuracy presets with their measured errors: each preset takes the resolution run
-/// of the study with its resolution and lattice velocity (fast ≈ the resolution-8 run, whose
-/// explicit Euler is measured separately in the steady group; balanced = the default). A
-/// preset without such a run shows "not run" rather than another run's numbers.
+/// The accuracy presets with their measured errors: each preset takes the run of the study
+/// with its resolution, lattice velocity and integrator (Euler or a Runge–Kutta form;
+/// balanced = the default). A preset
+/// without such a run shows "not run" rather than another run's numbers: until session 9
+/// `fast` (Euler) borrowed the resolution-8 rk4-linear run, and at resolution 8 Euler moves
+/// T* by −8 % (12.02 against 11.02).
 pub fn preset_table(cases: &[Case]) -> String {
-    let pick = |group: &str, res: f64, u: f64| {
+    let pick = |group: &str, st: capsim_capsule::PresetSettings| {
         cases.iter().find(|c| {
             c.group == group
-                && c.params.resolution == res
-                && c.params.lattice_velocity == u
+                && c.params.resolution == st.resolution
+                && c.params.lattice_velocity == st.lattice_velocity
+                // rk4 and rk4-linear agree within 4e-6 on T* (docs/accuracy.md); Euler does not.
+                && (c.params.integrator == Integrator::Euler) == (st.integrator == Integrator::Euler)
                 && matches!(c.knob.as_str(), "resolution" | "reference" | "preset")
         })
     };
@@ -470,15 +474,12 @@ pub fn preset_table(cases: &[Case]) -> String {
         "\n## Presets\n\nThe presets of scenes (`numerics.preset`), the FMU (`preset`) and capsim-opt (`--preset`), with the errors measured above (steady and pulsatile groups; the objective is T*(A = 1, f* = 0.01)/T*_steady). `fast` also switches to explicit Euler, whose own effect is in the steady table.\n\n| preset | settings | ΔT* steady | ΔT* pulsatile | max\\|Δr/R\\| steady | wall time steady (s) | cost against balanced |\n|---|---|---|---|---|---|---|\n",
     );
     let balanced = capsim_capsule::Preset::Balanced.settings();
-    let base_wall = pick("steady", balanced.resolution, balanced.lattice_velocity)
+    let base_wall = pick("steady", balanced)
         .and_then(|c| c.result.as_ref())
         .map(|r| r.wall_s);
     for preset in capsim_capsule::Preset::ALL {
         let st = preset.settings();
-        let (s, p) = (
-            pick("steady", st.resolution, st.lattice_velocity),
-            pick("pulsatile", st.resolution, st.lattice_velocity),
-        );
+        let (s, p) = (pick("steady", st), pick("pulsatile", st));
         // "—": the run stopped early (no comparable history).
         let err = |c: Option<&Case>| match c {
             None => "not run".to_string(),
