@@ -394,19 +394,22 @@ fn with_two_jobs_the_fine_baseline_runs_beside_the_coarse_scan() {
             .iter()
             .position(|&(fine, a, _)| !fine && a == 0.0)
             .expect("a coarse baseline");
-        let first_scan = calls
+        // Brent's serial runs (fine, pulsatile, the serial phases' threads).
+        let first_brent = calls
             .iter()
-            .position(|&(fine, a, _)| !fine && a > 0.0)
-            .expect("scan points");
+            .position(|&(fine, a, t)| fine && a > 0.0 && t == Some(2))
+            .expect("Brent's runs");
         if jobs == 1 {
             // One job: the fine baseline first, on the serial phases' threads.
             assert_eq!(fine_baseline, 0, "{calls:?}");
             assert_eq!(calls[fine_baseline].2, Some(2));
         } else {
-            // Two jobs: the coarse baseline, then the fine one as a job of the scan's pool
-            // (the model's default threads, as the scan points), before the scan ends.
+            // Two jobs: the coarse baseline first; the fine one on its own job beside the
+            // scan (the model's default threads, as the scan points), before Brent. Where
+            // among the scan points it starts is up to the thread scheduler (the model here
+            // answers at once).
             assert_eq!(coarse_baseline, 0, "{calls:?}");
-            assert!(fine_baseline < first_scan + 2, "{calls:?}");
+            assert!(fine_baseline < first_brent, "{calls:?}");
             assert_eq!(calls[fine_baseline].2, None);
         }
         // Brent's runs come after the whole scan, at the fine fidelity, serial threads.
@@ -418,7 +421,11 @@ fn with_two_jobs_the_fine_baseline_runs_beside_the_coarse_scan() {
             .rposition(|&(fine, a, _)| !fine && a > 0.0)
             .unwrap();
         let opening = if jobs == 1 { 0 } else { 2 };
-        let after = &calls[last_scan + 1..];
+        let after: Vec<_> = calls[last_scan + 1..]
+            .iter()
+            .copied()
+            .filter(|&(_, a, _)| a > 0.0)
+            .collect();
         assert!(after[..opening]
             .iter()
             .all(|&(fine, a, t)| fine && a > 0.0 && t.is_none()));
