@@ -419,9 +419,15 @@ impl Capsim {
         on_sim!(&sim, s => {
             let u = s.units();
             log.info(&format!(
-                "capsule scene: resolution {}, R = {:.2}, tau = {:.4}, u = {:.5}, one lattice step = {:.3e} gamma_m t, {} fluid nodes, {} membrane nodes, {} thread(s)",
+                "capsule scene: resolution {}, R = {:.2}, tau = {:.4}, u = {:.5}, one lattice step = {:.3e} gamma_m t, {} fluid nodes on {}, {} membrane nodes, {} thread(s)",
                 p.resolution, u.radius, u.tau, p.lattice_velocity,
-                u.steps_to_gamma_t(1.0), s.fluid_nodes(), s.positions().len(), p.threads
+                u.steps_to_gamma_t(1.0), s.fluid_nodes(),
+                if s.fluid().geometry().mirror_y.is_some() {
+                    "the half tube (mirror plane through the axis; parameter symmetry)"
+                } else {
+                    "the whole tube"
+                },
+                s.positions().len(), p.threads
             ));
         });
         Ok(sim)

@@ -349,12 +349,27 @@ fn symmetry_codes_and_the_mirror_plane_condition() {
             .any(|m| m.contains("mirror symmetry") && m.contains("8.5")),
         "{err} / {logs:?}"
     );
-    let mut auto = fmu.instantiate("symmetry-auto", false).unwrap();
-    tiny(&mut auto);
-    auto.set_integer("symmetry", 0).unwrap();
-    auto.initialize(0.0, None).unwrap();
-    auto.do_step(0.0, 0.05).unwrap();
-    assert!(auto.get_real("r_over_R").unwrap().is_finite());
+    // Automatic: the whole tube at R = 7.5, the half at R = 10 (resolution 8); the setup
+    // message says which.
+    for (resolution, domain) in [(6, "the whole tube"), (8, "the half tube")] {
+        let mut auto = fmu.instantiate("symmetry-auto", true).unwrap();
+        tiny(&mut auto);
+        auto.set_integer("resolution", resolution).unwrap();
+        auto.set_integer("symmetry", 0).unwrap();
+        auto.initialize(0.0, None).unwrap();
+        auto.do_step(0.0, 0.05).unwrap();
+        assert!(auto.get_real("r_over_R").unwrap().is_finite());
+        let text: Vec<String> = auto
+            .log_messages()
+            .iter()
+            .map(|m| m.message.clone())
+            .collect();
+        assert!(
+            text.iter()
+                .any(|m| m.contains("capsule scene") && m.contains(domain)),
+            "resolution {resolution}: {text:?}"
+        );
+    }
 }
 
 #[test]
