@@ -195,9 +195,22 @@ struct Setup {
     params: BTreeMap<String, f64>,
     run: RunSettings,
     fmu_path: PathBuf,
+    /// The default numerics were taken (see [`setup`]): `params` has the `fine` preset and
+    /// the search scans with `fast`.
+    default_numerics: bool,
 }
 
-fn setup(c: &Common) -> Result<Setup> {
+/// Opens the FMU and gathers the parameters, threads, jobs, cache and run settings.
+///
+/// With `allow_default_numerics` (a search given no scan options), no numerics on the
+/// command line (no `--preset`, `--resolution`, nor `--set` of a [`NUMERICS`] parameter) and
+/// an FMU with capsim's `preset` parameter, the search takes the `fine` preset (resolution
+/// 16, u = 0.01) for Brent after a `fast` scan (resolution 8). At A = 1 the `fast` scan picks
+/// the same bracket as the `balanced` and the `fine` scans ([2.2e-2, 1.0e-1]), so the answer
+/// is the `fine` one, f_opt = 0.0481, in about 9–10 minutes on 2 cores (docs/optimizer.md,
+/// session 9). `--preset balanced` gives the FMU's own defaults (resolution 12, one
+/// fidelity, about 5 minutes). Any other FMU keeps its own settings.
+fn setup(c: &Common, allow_default_numerics: bool) -> Result<Setup> {
     let fmu_path = match &c.fmu {
         Some(p) => p.clone(),
         None => default_fmu()?,
@@ -216,6 +229,16 @@ fn setup(c: &Common) -> Result<Setup> {
             bail!("--preset {p} sets the resolution: drop --resolution or the preset");
         }
         params.insert("preset".into(), preset_number(p));
+    }
+    let has_presets = fmu
+        .model_description()
+        .variable("preset")
+        .and_then(|v| v.max.as_deref()?.parse::<f64>().ok())
+        .is_some_and(|max| max >= 3.0);
+    let default_numerics =
+        allow_default_numerics && has_presets && !NUMERICS.iter().any(|k| params.contains_key(*k));
+    if default_numerics {
+        params.insert("preset".into(), preset_number("fine"));
     }
     let sim = FmuSimulator::new(fmu, &params, c.threshold, c.fmu_log)
         .with_context(|| format!("the FMU {} cannot be optimized", fmu_path.display()))?;
@@ -253,6 +276,7 @@ fn setup(c: &Common) -> Result<Setup> {
         params,
         run,
         fmu_path,
+        default_numerics,
     })
 }
 
@@ -376,46 +400,15 @@ const NUMERICS: [&str; 5] = [
     "double_precision",
 ];
 
-/// The search's numerics when none are given and the FMU has capsim's `preset` parameter:
-/// the `fine` preset (resolution 16, u = 0.01) refined by Brent after a scan with `fast`
-/// (resolution 8). At A = 1 the `fast` scan picks the same bracket as the `balanced` and the
-/// `fine` scans ([2.2e-2, 1.0e-1]), so the answer is the `fine` one, f_opt = 0.0481
-/// (docs/optimizer.md, session 9), in about 12 minutes on 2 cores. `--preset balanced`
-/// gives the FMU's own defaults (resolution 12, single fidelity, about 5 minutes).
-fn default_numerics(a: &SearchArgs) -> Result<SearchArgs> {
-    let given = a.common.preset.is_some()
-        || a.common.resolution.is_some()
-        || a.scan_preset.is_some()
-        || a.scan_resolution.is_some()
-        || a.common
-            .set
-            .iter()
-            .any(|(k, _)| NUMERICS.contains(&k.as_str()));
-    if given {
-        return Ok(a.clone());
-    }
-    let fmu_path = match &a.common.fmu {
-        Some(p) => p.clone(),
-        None => default_fmu()?,
-    };
-    let has_presets = fmi2_host::Fmu::open(&fmu_path).ok().is_some_and(|f| {
-        f.model_description()
-            .variable("preset")
-            .and_then(|v| v.max.as_deref()?.parse::<f64>().ok())
-            .is_some_and(|max| max >= 3.0)
-    });
-    let mut out = a.clone();
-    if has_presets {
-        out.common.preset = Some("fine".into());
-        out.scan_preset = Some("fast".into());
-    }
-    Ok(out)
-}
-
 fn run_search(a: &SearchArgs) -> Result<()> {
-    let a = &default_numerics(a)?;
-    let s = setup(&a.common)?;
-    let scan_params = multi_fidelity_scan(&s.params, a.scan_resolution, a.scan_preset.as_deref())?;
+    let scan_given = a.scan_preset.is_some() || a.scan_resolution.is_some();
+    let s = setup(&a.common, !scan_given)?;
+    // The default search: `fine` after a `fast` scan (see `Setup::default_numerics`).
+    let scan_preset = a
+        .scan_preset
+        .as_deref()
+        .or(s.default_numerics.then_some("fast"));
+    let scan_params = multi_fidelity_scan(&s.params, a.scan_resolution, scan_preset)?;
     let cfg = SearchConfig {
         amplitude: a.amplitude,
         f_min: a.f_min,
@@ -559,7 +552,7 @@ fn run_search(a: &SearchArgs) -> Result<()> {
 }
 
 fn run_sweep(a: &SweepArgs) -> Result<()> {
-    let s = setup(&a.common)?;
+    let s = setup(&a.common, false)?;
     let cfg = SweepConfig {
         amplitudes: a.amplitudes.clone(),
         frequencies: a.frequencies.clone(),

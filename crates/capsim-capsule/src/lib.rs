@@ -165,7 +165,8 @@ impl MirrorMarkers {
                         return Err(CapsuleError::OutOfRange {
                             name: "symmetry = mirror-y: membrane node without a mirror image",
                             value: k as f64,
-                            allowed: "a mesh symmetric about the plane through the tube axis                                       and the capsule centre (set symmetry to none)",
+                            allowed: "a mesh symmetric about the plane through the tube axis and the capsule \
+                                      centre (set symmetry to none)",
                         })
                     }
                 }
@@ -203,11 +204,6 @@ impl MirrorMarkers {
             let p = whole[partner as usize];
             whole[k as usize] = Vec3::new(p.x, 2.0 * self.plane - p.y, p.z);
         }
-    }
-
-    /// Markers interpolated, moved and spread per step.
-    pub fn moving(&self) -> usize {
-        self.upper.len()
     }
 
     /// Spreads the whole mesh's forces into the half domain from the markers on or above
@@ -402,16 +398,13 @@ pub fn couple_after_fluid_step<T: Real>(
 fn whole_tube_velocity<T: Real>(
     fluid: &Fluid<T>,
     uniform_force: [f64; 3],
-) -> MirrorVelocity<FluidVelocity<'_, T>> {
-    let g = fluid.geometry();
+) -> MirrorVelocity<'_, FluidVelocity<'_, T>> {
     MirrorVelocity {
         inner: FluidVelocity {
             fluid,
             uniform_force,
         },
-        nx: g.nx,
-        ny: g.ny,
-        row: g.mirror_y,
+        geom: fluid.geometry(),
     }
 }
 

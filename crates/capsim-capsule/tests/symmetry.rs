@@ -47,6 +47,11 @@ fn compare<T: Real>(lambda: f64, threads: usize, steps: usize) -> (f64, f64, f64
 /// f64: the two runs agree to round-off while the capsule migrates and deforms under
 /// pulsation, with and without a viscosity contrast, on one and two threads (two threads
 /// take the split step).
+///
+/// Tolerances: measured 1.5–2.3e-13 Δx (f64) and 1.4e-8 Δx, 8.6e-11 in r/R (f32), the
+/// order of the precisions' round-off accumulated over 400 steps; the bounds leave about
+/// three orders of magnitude for other compilers and thread counts. A modelling error is
+/// far above them: without the half force on the plane the markers are off by 0.28 Δx.
 #[test]
 fn mirror_symmetry_gives_the_whole_tube_run() {
     for (lambda, threads) in [(1.0, 1), (1.0, 2), (5.0, 2)] {
@@ -55,7 +60,8 @@ fn mirror_symmetry_gives_the_whole_tube_run() {
         assert!(moved > 1e-3, "the capsule must migrate: {moved}");
         assert!(d < 1e-9, "λ {lambda}, {threads} threads: {d:e} Δx");
     }
-    // f32, the production precision: round-off of f32 sums, far below the discretization.
+    // f32, the production precision: round-off of f32 sums (ε = 6e-8 relative on positions
+    // of ~30 Δx), far below the discretization.
     let (d, dr, moved) = compare::<f32>(1.0, 1, 400);
     println!("f32: max marker distance {d:e} Δx, |Δ r/R| {dr:e}, moved {moved:e}");
     assert!(
@@ -107,4 +113,28 @@ fn mirrored_state_continues_bit_identically() {
     c.restore_state(&saved).unwrap();
     run(&mut c, 41);
     assert_eq!(bits(&a), bits(&c));
+}
+
+/// A mesh without mirror partners (one node moved off its image) is refused by name.
+#[test]
+fn an_unpaired_mesh_is_refused() {
+    use capsim_membrane::Vec3;
+    let geom = capsim_lattice::Geometry::tube(10.0, [0.0, 0.0], 20).unwrap();
+    let plane = 11.0;
+    let mut nodes = vec![
+        Vec3::new(5.0, plane + 2.0, 3.0),
+        Vec3::new(5.0, plane - 2.0, 3.0),
+        Vec3::new(6.0, plane, 4.0),
+    ];
+    let kernel = capsim_ibm::Kernel::Peskin4;
+    assert!(capsim_capsule::MirrorMarkers::new(&nodes, plane, &geom, kernel).is_ok());
+    nodes[1].x += 1e-3;
+    let e = capsim_capsule::MirrorMarkers::new(&nodes, plane, &geom, kernel)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        e.contains("without a mirror image") && e.contains("symmetry"),
+        "{e}"
+    );
 }

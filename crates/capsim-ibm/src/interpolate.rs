@@ -117,35 +117,23 @@ impl<T: Real> VelocitySource for FluidVelocity<'_, T> {
 /// (`Geometry::mirrored_y`): at a node below the mirror row j it is the mirror image of the
 /// velocity at (x, 2j − y, z), u = (ux, −uy, uz); above it is the inner source's. The
 /// interpolation and the node cache work on the whole geometry, so markers on both sides of
-/// the plane (the whole membrane) see the symmetric field. With `row: None` it is the inner
-/// source unchanged.
-pub struct MirrorVelocity<S> {
+/// the plane (the whole membrane) see the symmetric field. On a whole domain (`mirror_y`
+/// `None`) it is the inner source unchanged.
+pub struct MirrorVelocity<'g, S> {
     /// The source on the half domain.
     pub inner: S,
-    /// Box size along x and y (the half domain has the whole domain's box).
-    pub nx: usize,
-    /// Box size along y.
-    pub ny: usize,
-    /// The mirror row j, or `None` for a whole domain.
-    pub row: Option<usize>,
+    /// The half domain's geometry (the whole domain's box; its `mirror_y` is the mirror
+    /// row j, or `None` for a whole domain).
+    pub geom: &'g Geometry,
 }
 
-impl<S> MirrorVelocity<S> {
+impl<S> MirrorVelocity<'_, S> {
     /// The node a value is read from: `n` itself, or its mirror image; and whether uy flips.
     #[inline]
     fn source_node(&self, n: usize) -> (usize, bool) {
-        match self.row {
-            Some(j) => {
-                let plane = self.nx * self.ny;
-                let (z, rest) = (n / plane, n % plane);
-                let (y, x) = (rest / self.nx, rest % self.nx);
-                if y < j {
-                    (x + self.nx * (2 * j - y + self.ny * z), true)
-                } else {
-                    (n, false)
-                }
-            }
-            None => (n, false),
+        match self.geom.mirror_y {
+            Some(j) if self.geom.coords(n)[1] < j => (self.geom.mirror_node(n, j), true),
+            _ => (n, false),
         }
     }
 
@@ -155,7 +143,7 @@ impl<S> MirrorVelocity<S> {
         out: &mut [[f64; 4]],
         inner: impl Fn(&[NodeRun], &mut [[f64; 4]]),
     ) {
-        let Some(j) = self.row else {
+        let Some(j) = self.geom.mirror_y else {
             return inner(runs, out);
         };
         let mut mapped = [NodeRun::default(); crate::moments::RUN_BATCH];
@@ -163,10 +151,9 @@ impl<S> MirrorVelocity<S> {
             for (m, r) in mapped.iter_mut().zip(batch) {
                 let [x, y, z] = r.coords;
                 *m = if y < j {
-                    let y2 = 2 * j - y;
                     NodeRun {
-                        node: x + self.nx * (y2 + self.ny * z),
-                        coords: [x, y2, z],
+                        node: self.geom.mirror_node(r.node, j),
+                        coords: [x, 2 * j - y, z],
                         ..*r
                     }
                 } else {
@@ -183,7 +170,7 @@ impl<S> MirrorVelocity<S> {
     }
 }
 
-impl<S: VelocitySource + SyncVelocity> VelocitySource for MirrorVelocity<S> {
+impl<S: VelocitySource + SyncVelocity> VelocitySource for MirrorVelocity<'_, S> {
     fn velocity(&self, n: usize) -> [f64; 3] {
         let (m, flip) = self.source_node(n);
         let mut u = VelocitySource::velocity(&self.inner, m);
@@ -204,7 +191,7 @@ impl<S: VelocitySource + SyncVelocity> VelocitySource for MirrorVelocity<S> {
     }
 }
 
-impl<S: VelocitySource + SyncVelocity> SyncVelocity for MirrorVelocity<S> {
+impl<S: VelocitySource + SyncVelocity> SyncVelocity for MirrorVelocity<'_, S> {
     fn velocity(&self, n: usize) -> [f64; 3] {
         VelocitySource::velocity(self, n)
     }

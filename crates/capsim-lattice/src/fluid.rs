@@ -1632,16 +1632,20 @@ mod tests {
                         b.step(body);
                     }
                     for n in (0..slot).filter(|&n| half.fluid[n]) {
-                        let (ra, ua) = a.density_velocity(n, a.total_force(n, body));
-                        let (rb, ub) = b.density_velocity(n, b.total_force(n, body));
-                        worst = worst.max((ra - rb).abs());
+                        let (pa, pb) = (a.populations(n), b.populations(n));
+                        for i in 0..Q {
+                            worst = worst.max((pa[i] - pb[i]).abs());
+                        }
+                        let (_, ua) = a.density_velocity(n, a.total_force(n, body));
+                        let (_, ub) = b.density_velocity(n, b.total_force(n, body));
                         for k in 0..3 {
                             worst = worst.max((ua[k] - ub[k]).abs());
                         }
                     }
                 }
-                // Velocities are ~1e-3 and grow with the force; round-off is ~1e-18 per
-                // operation. A wrong link shows at 1e-6 or more.
+                // Populations and velocities are ~1e-3 (f − w_i deviations); round-off is
+                // ~1e-19 per operation, so 40 steps stay far below 1e-14. A wrong link shows
+                // at 1e-6 or more (2.3e-5 without the image of the second node, CLI).
                 assert!(worst < 1e-14, "{wall:?}, {threads} threads: {worst:e}");
                 // The whole tube stays symmetric: the half domain is not a different flow.
                 let n = whole.index(whole.rows[3].x0 + 2, j + 2, 5);
