@@ -127,6 +127,7 @@ const fn default_params() -> CapsuleParams {
         wall: capsim_capsule::WallRule::Bouzidi,
         wall_interpolation: capsim_capsule::WallTreatment::WallVelocity,
         symmetry: capsim_capsule::Symmetry::Auto,
+        marker_velocity: capsim_capsule::MarkerVelocity::PostStream,
     }
 }
 

@@ -8,7 +8,10 @@
 //! 1. fluid collide–stream with the uniform force G(t_n) and the membrane force spread at
 //!    X^n;
 //! 2. interpolate the velocity at the markers and move them X^n → X^{n+1} (Euler or RK4 on
-//!    the frozen field);
+//!    the frozen field): by default the velocity moment of the new populations
+//!    ([`MarkerVelocity::PostStream`]); with [`MarkerVelocity::Collision`] the velocity the
+//!    step's collision used, u^n = (j + F/2)/ρ, which the sweep stores in the box of the
+//!    markers' kernel support;
 //! 3. volume correction (Freund 2007 style, `Membrane::correct_volume`), keeping
 //!    |V − V0|/V0 at round-off;
 //! 4. membrane forces at X^{n+1} (elastic + bending);
@@ -18,7 +21,7 @@
 //!
 //! **Split step (two or more threads).** Phases 2–5 read the fluid only in the planes of the
 //! kernel support of X^n and write the force field only there (X^{n+1} is within 0.1 Δx), so
-//! [`CapsuleInTube::step`] sweeps those planes plus one on each side first, evaluates the node
+//! [`CapsuleInTube::step`] sweeps those planes plus one on each side first, gathers the node
 //! velocities of the support, and runs the rest of phases 2–5 beside the sweep of the other
 //! planes (`Fluid::step_overlapped`). The order of the arithmetic is unchanged: the run is
 //! bit-identical to the plain order (tests in `tests/state.rs`). At capsule diameter 32 this
@@ -32,8 +35,8 @@
 
 use capsim_ibm::{
     advect_markers, advect_prepared, clear_spread, indicator::Indicator, markers_outside,
-    prepare_advection, spread, support_planes, FluidVelocity, IbmError, IbmParams, MirrorVelocity,
-    Scratch,
+    prepare_advection, spread, support_planes, support_range, CollisionVelocity, FluidVelocity,
+    IbmError, IbmParams, MirrorVelocity, NodeRun, Scratch, SyncVelocity, VelocitySource,
 };
 use capsim_lattice::{
     Fluid, FluidConfig, FluidError, Geometry, Overlap, PlaneSpan, PulsatileForcing, Real, Shape,
@@ -393,18 +396,92 @@ pub fn couple_after_fluid_step<T: Real>(
     }
 }
 
-/// The fluid velocity as the coupling reads it, on the whole tube: the fluid's own, or on a
-/// half domain (`Symmetry::MirrorY`) its mirror image below the plane.
+/// The fluid velocity as the coupling reads it, on the whole tube: the velocity of the
+/// step's collision where the fluid stores it ([`MarkerVelocity::Collision`]), else the
+/// moments of the new populations ([`MarkerVelocity::PostStream`]); on a half domain
+/// (`Symmetry::MirrorY`) its mirror image below the plane.
 fn whole_tube_velocity<T: Real>(
     fluid: &Fluid<T>,
     uniform_force: [f64; 3],
-) -> MirrorVelocity<'_, FluidVelocity<'_, T>> {
-    MirrorVelocity {
-        inner: FluidVelocity {
+) -> MirrorVelocity<'_, CouplingVelocity<'_, T>> {
+    let inner = match CollisionVelocity::new(fluid) {
+        Some(c) => CouplingVelocity::Collision(c),
+        None => CouplingVelocity::PostStream(FluidVelocity {
             fluid,
             uniform_force,
-        },
+        }),
+    };
+    MirrorVelocity {
+        inner,
         geom: fluid.geometry(),
+    }
+}
+
+/// The two fluid velocities of [`MarkerVelocity`] as one velocity source.
+enum CouplingVelocity<'a, T: Real> {
+    Collision(CollisionVelocity<'a, T>),
+    PostStream(FluidVelocity<'a, T>),
+}
+
+impl<T: Real> CouplingVelocity<'_, T> {
+    /// `Err` if the collision velocity was read where the step did not store it.
+    fn check(&self) -> Result<(), IbmError> {
+        match self {
+            Self::Collision(c) => c.check(),
+            Self::PostStream(_) => Ok(()),
+        }
+    }
+}
+
+/// Before a step: the box where the sweep stores the collision velocity, the kernel
+/// support of the markers `positions` (the whole mesh, in the whole tube's coordinates)
+/// plus one node on each side (the stages of RK4 move less than 0.1 Δx from X^n). The
+/// support is what the interpolation reads; a read outside the box is an error
+/// ([`CollisionVelocity::check`]), never a stale value. No-op for the post-stream velocity.
+pub fn set_velocity_box<T: Real>(
+    fluid: &mut Fluid<T>,
+    kernel: capsim_ibm::Kernel,
+    geom: &Geometry,
+    positions: &[Vec3],
+) {
+    if fluid.collision_velocity().is_none() {
+        return;
+    }
+    let sizes = [geom.nx, geom.ny];
+    let b = [0, 1].map(|a| match support_range(kernel, geom, positions, a) {
+        Some((first, count)) if first >= 1 && first + count < sizes[a] => (first - 1, count + 2),
+        _ => (0, sizes[a]),
+    });
+    fluid.set_collision_velocity_box(Some(b));
+}
+
+impl<T: Real> VelocitySource for CouplingVelocity<'_, T> {
+    fn velocity(&self, n: usize) -> [f64; 3] {
+        match self {
+            Self::Collision(c) => VelocitySource::velocity(c, n),
+            Self::PostStream(p) => VelocitySource::velocity(p, n),
+        }
+    }
+
+    fn velocity_runs(&self, runs: &[NodeRun], out: &mut [[f64; 4]]) {
+        match self {
+            Self::Collision(c) => VelocitySource::velocity_runs(c, runs, out),
+            Self::PostStream(p) => VelocitySource::velocity_runs(p, runs, out),
+        }
+    }
+
+    fn sync_source(&self) -> Option<&dyn SyncVelocity> {
+        Some(self)
+    }
+}
+
+impl<T: Real> SyncVelocity for CouplingVelocity<'_, T> {
+    fn velocity(&self, n: usize) -> [f64; 3] {
+        VelocitySource::velocity(self, n)
+    }
+
+    fn velocity_runs(&self, runs: &[NodeRun], out: &mut [[f64; 4]]) {
+        VelocitySource::velocity_runs(self, runs, out)
     }
 }
 
@@ -425,6 +502,7 @@ fn couple_on_this_thread<T: Real>(
     let source = whole_tube_velocity(&*fluid, uniform_force);
     let (positions, scratch) = state.moving(true);
     advect_markers(positions, scratch, &source, geom, ibm, 1.0, integrator)?;
+    source.inner.check()?;
     state.moved();
     times.interpolate_move += t0.elapsed().as_secs_f64();
     let field = fluid
@@ -495,7 +573,8 @@ impl<T: Real> Overlap<T> for SplitCoupling<'_, '_> {
         let t0 = std::time::Instant::now();
         let source = whole_tube_velocity(fluid, self.uniform_force);
         let (positions, scratch) = self.state.moving(true);
-        if let Err(e) = prepare_advection(positions, scratch, &source, self.geom, self.ibm) {
+        let prepared = prepare_advection(positions, scratch, &source, self.geom, self.ibm);
+        if let Err(e) = prepared.and_then(|_| source.inner.check()) {
             self.result = Err(e.into());
         }
         self.times.interpolate_move += t0.elapsed().as_secs_f64();
@@ -733,6 +812,33 @@ pub struct CapsuleParams {
     /// Solve the fluid on half the tube, using the scene's mirror symmetry ([`Symmetry`];
     /// default `Auto`: the half wherever the tube axis lies on a lattice row).
     pub symmetry: Symmetry,
+    /// Which fluid velocity moves the markers ([`MarkerVelocity`]; default `PostStream`).
+    pub marker_velocity: MarkerVelocity,
+}
+
+/// Which fluid velocity the markers move with (interpolated at X^n, lattice units).
+///
+/// Both are first-order consistent with the explicit IB–LBM step and differ by one
+/// lattice step in the time the fluid velocity is taken at. docs/accuracy.md ("Which
+/// velocity moves the markers") has the measured difference: none in the shear validation
+/// (D12 equal to 6 digits), but T* in the tube 6.8 % shorter with `Collision` at
+/// resolution 12, u = 0.02 and 2.1 % at resolution 16, u = 0.01, for a step 4–9 % faster.
+/// The capsule translates with the flow through the lattice, so the field at a node
+/// changes from step to step and the two velocities are a lattice step apart in time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MarkerVelocity {
+    /// The velocity the step's collision used, u^n = (Σ c_i f_i^n + F^n/2)/ρ^n with F^n the
+    /// force spread from X^n (Guo's forcing): the standard IB–LBM step (Krüger et al. 2011,
+    /// Comput. Math. Appl. 61, 3485), in which the markers move with the velocity that the
+    /// force acted on. The sweep stores it (`Fluid::enable_collision_velocity`), so the
+    /// coupling reads three values per node instead of the moments of 19 populations.
+    Collision,
+    /// The velocity moment of the populations after the step, u^{n+1} with the same force
+    /// F^n: 19 populations per node. The default, with which every result in docs/ was
+    /// computed.
+    #[default]
+    PostStream,
 }
 
 /// Which part of the tube the lattice solves.
@@ -799,6 +905,7 @@ impl Default for CapsuleParams {
             wall: WallRule::Bouzidi,
             wall_interpolation: WallTreatment::WallVelocity,
             symmetry: Symmetry::Auto,
+            marker_velocity: MarkerVelocity::PostStream,
         }
     }
 }
@@ -998,6 +1105,9 @@ impl<T: Real> CapsuleInTube<T> {
             [0.0, 0.0, u - 0.5 * g0]
         });
         fluid.enable_force_field();
+        if params.marker_velocity == MarkerVelocity::Collision {
+            fluid.enable_collision_velocity();
+        }
         let gs = units.shear_modulus(params.capillary)?;
         let level = if params.mesh_level == 0 {
             suggest_level(params.resolution)?
@@ -1239,6 +1349,12 @@ impl<T: Real> CapsuleInTube<T> {
             range: self.params.wall_repulsion_range,
             strength: self.params.wall_repulsion_strength * self.membrane.params.elastic.gs,
         };
+        set_velocity_box(
+            &mut self.fluid,
+            self.ibm.kernel,
+            &self.geom,
+            &self.positions,
+        );
         self.previous.clear();
         self.previous.extend_from_slice(&self.positions);
         let mut state = CoupledState {

@@ -42,6 +42,8 @@ pub struct ShearRun {
     /// Lattice collision operator (default TRT, Λ = 3/16). Λ moves the steady D12 at a = 8
     /// by several per cent (docs/accuracy.md, "The TRT magic parameter").
     pub collision: capsim_lattice::Collision,
+    /// Which fluid velocity moves the markers (default: the new populations').
+    pub marker_velocity: crate::MarkerVelocity,
 }
 
 impl ShearRun {
@@ -62,6 +64,7 @@ impl ShearRun {
             threads: 2,
             law: Law::NeoHookean,
             collision: capsim_lattice::Collision::Trt { magic: 3.0 / 16.0 },
+            marker_velocity: crate::MarkerVelocity::PostStream,
         }
     }
 }
@@ -108,6 +111,9 @@ pub fn run_shear(p: &ShearRun) -> Result<ShearResult, CapsuleError> {
     // Start from the linear shear profile u_z = γ̇ (x − x_mid).
     fluid.set_equilibrium(|x, _, _| [0.0, 0.0, shear_rate * (x as f64 - x_mid)]);
     fluid.enable_force_field();
+    if p.marker_velocity == crate::MarkerVelocity::Collision {
+        fluid.enable_collision_velocity();
+    }
     let gs = nu * shear_rate * a / p.capillary;
     let membrane = Membrane::icosphere(
         suggest_level(2.0 * a)?,
@@ -134,6 +140,7 @@ pub fn run_shear(p: &ShearRun) -> Result<ShearResult, CapsuleError> {
     let mut history = Vec::new();
     let every = ((0.05 / shear_rate).round() as u64).max(1);
     for step in 1..=steps {
+        crate::set_velocity_box(&mut fluid, ibm.kernel, &geom, &positions);
         fluid.step(zero);
         let mut state = CoupledState {
             positions: &mut positions,

@@ -1,7 +1,7 @@
 //! The saved state (checkpoint and FMU state) continues bit-identically, whatever the
 //! thread count (the one-thread check is in `no_threads.rs`).
 
-use capsim_capsule::{CapsuleInTube, CapsuleParams, CapsuleState};
+use capsim_capsule::{CapsuleInTube, CapsuleParams, CapsuleState, MarkerVelocity};
 
 fn tiny(viscosity_ratio: f64, threads: usize) -> CapsuleParams {
     CapsuleParams {
@@ -76,9 +76,18 @@ fn state_of_another_scene_is_refused() {
 /// viscosity contrast.
 #[test]
 fn split_steps_are_bit_identical_to_plain_steps() {
-    for lambda in [1.0, 5.0] {
+    // Both marker velocities: with the collision's, the held sweep stores the velocity that
+    // the coupling reads, in the box of the support (which the test's capsule moves through).
+    let mut last = Vec::new();
+    for (lambda, marker_velocity) in [
+        (1.0, MarkerVelocity::PostStream),
+        (5.0, MarkerVelocity::PostStream),
+        (1.0, MarkerVelocity::Collision),
+        (5.0, MarkerVelocity::Collision),
+    ] {
         let p = |threads| CapsuleParams {
             length_over_a0: 8.0, // nz = 24: the support (10 planes) leaves room for the split
+            marker_velocity,
             ..tiny(lambda, threads)
         };
         let mut plain = CapsuleInTube::<f32>::new(p(1)).unwrap();
@@ -114,5 +123,9 @@ fn split_steps_are_bit_identical_to_plain_steps() {
         assert_eq!(plain.phase_times().held_first_steps, 0);
         // The capsule moved along the tube, so the held planes changed.
         assert!((split.positions()[0].z - z0).abs() > 1.0, "λ = {lambda}");
+        last.push(bits(&split));
     }
+    // The two velocities are different models: the runs differ.
+    assert_ne!(last[0], last[2]);
+    assert_ne!(last[1], last[3]);
 }

@@ -1,6 +1,6 @@
 //! The half tube with a mirror plane (`Symmetry::MirrorY`) gives the whole tube's run.
 
-use capsim_capsule::{CapsuleInTube, CapsuleParams, Symmetry};
+use capsim_capsule::{CapsuleInTube, CapsuleParams, MarkerVelocity, Symmetry};
 use capsim_lattice::Real;
 
 fn scene(symmetry: Symmetry, viscosity_ratio: f64, threads: usize) -> CapsuleParams {
@@ -30,8 +30,21 @@ fn distance<T: Real>(a: &CapsuleInTube<T>, b: &CapsuleInTube<T>) -> (f64, f64) {
 }
 
 fn compare<T: Real>(lambda: f64, threads: usize, steps: usize) -> (f64, f64, f64) {
-    let mut whole = CapsuleInTube::<T>::new(scene(Symmetry::None, lambda, threads)).unwrap();
-    let mut half = CapsuleInTube::<T>::new(scene(Symmetry::MirrorY, lambda, threads)).unwrap();
+    compare_with::<T>(lambda, threads, steps, MarkerVelocity::PostStream)
+}
+
+fn compare_with<T: Real>(
+    lambda: f64,
+    threads: usize,
+    steps: usize,
+    marker_velocity: MarkerVelocity,
+) -> (f64, f64, f64) {
+    let p = |symmetry| CapsuleParams {
+        marker_velocity,
+        ..scene(symmetry, lambda, threads)
+    };
+    let mut whole = CapsuleInTube::<T>::new(p(Symmetry::None)).unwrap();
+    let mut half = CapsuleInTube::<T>::new(p(Symmetry::MirrorY)).unwrap();
     // About half the lattice (the mirror row counts once).
     let ratio = half.fluid_nodes() as f64 / whole.fluid_nodes() as f64;
     assert!((0.5..0.56).contains(&ratio), "{ratio}");
@@ -59,6 +72,13 @@ fn mirror_symmetry_gives_the_whole_tube_run() {
         println!("f64 λ {lambda} threads {threads}: max marker distance {d:e} Δx, |Δ r/R| {dr:e}, moved {moved:e}");
         assert!(moved > 1e-3, "the capsule must migrate: {moved}");
         assert!(d < 1e-9, "λ {lambda}, {threads} threads: {d:e} Δx");
+    }
+    // The collision velocity (stored by the sweep, mirrored below the plane by the same
+    // source as the post-stream one).
+    for threads in [1, 2] {
+        let (d, _, moved) = compare_with::<f64>(1.0, threads, 400, MarkerVelocity::Collision);
+        println!("f64 collision velocity, threads {threads}: {d:e} Δx, moved {moved:e}");
+        assert!(moved > 1e-3 && d < 1e-9, "{threads} threads: {d:e} Δx");
     }
     // f32, the production precision: round-off of f32 sums (ε = 6e-8 relative on positions
     // of ~30 Δx), far below the discretization.

@@ -127,6 +127,15 @@ enum StudyKind {
     },
 }
 
+/// Marker velocity for `verify shear` (`capsim_capsule::MarkerVelocity`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum MarkerVelocityArg {
+    /// The velocity of the step's collision.
+    Collision,
+    /// The velocity moment of the populations after the step (the default).
+    PostStream,
+}
+
 /// Membrane law for `verify shear`.
 #[derive(clap::ValueEnum, Clone, Copy, Debug)]
 enum LawArg {
@@ -179,6 +188,10 @@ enum VerifyCase {
         /// Skalak C for --law skalak.
         #[arg(long, default_value_t = 1.0)]
         skalak_c: f64,
+        /// Which fluid velocity moves the markers (docs/accuracy.md, "Which velocity moves
+        /// the markers").
+        #[arg(long, value_enum, default_value_t = MarkerVelocityArg::PostStream)]
+        marker_velocity: MarkerVelocityArg,
         /// Worker threads.
         #[arg(long, default_value_t = 2)]
         threads: usize,
@@ -399,6 +412,7 @@ fn shear(
     only: Option<f64>,
     radius: f64,
     law: capsim_membrane::Law,
+    marker_velocity: capsim_capsule::MarkerVelocity,
     threads: usize,
 ) -> Result<serde_json::Value> {
     use capsim_capsule::shear::{run_shear, ShearRun};
@@ -429,10 +443,12 @@ fn shear(
     };
     rep.setting("radius", radius);
     rep.setting("law", format!("{law:?}"));
+    rep.setting("marker_velocity", format!("{marker_velocity:?}"));
     for (ca, d_ref) in cases {
         let mut run = ShearRun::validation(radius, ca);
         run.threads = threads;
         run.law = law;
+        run.marker_velocity = marker_velocity;
         let r = run_shear(&run).with_context(|| format!("shear case Ca = {ca} could not run"))?;
         rep.info(&format!("d12_Ca{ca}"), r.d12);
         rep.info(&format!("inclination_deg_Ca{ca}"), r.inclination_deg);
@@ -485,13 +501,18 @@ fn verify(case: VerifyCase) -> Result<bool> {
             radius,
             law,
             skalak_c,
+            marker_velocity,
             threads,
         } => {
             let law = match law {
                 LawArg::NeoHookean => capsim_membrane::Law::NeoHookean,
                 LawArg::Skalak => capsim_membrane::Law::Skalak { c: skalak_c },
             };
-            (json, vec![shear(ca, radius, law, threads)?])
+            let mv = match marker_velocity {
+                MarkerVelocityArg::Collision => capsim_capsule::MarkerVelocity::Collision,
+                MarkerVelocityArg::PostStream => capsim_capsule::MarkerVelocity::PostStream,
+            };
+            (json, vec![shear(ca, radius, law, mv, threads)?])
         }
         VerifyCase::All {
             json,

@@ -125,6 +125,7 @@ fn base_params(scene: &Scene, c: &CapsuleSection) -> CapsuleParams {
         mesh_level: c.mesh_level,
         migration_threshold: c.migration_threshold,
         integrator: c.integrator,
+        marker_velocity: c.marker_velocity,
         kernel: c.kernel,
         wall_interpolation: c.wall_interpolation,
         wall_repulsion_range: c.wall_repulsion_range,

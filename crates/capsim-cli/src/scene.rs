@@ -166,6 +166,7 @@ impl ShearSection {
                 ShearLaw::Skalak => capsim_membrane::Law::Skalak { c: self.skalak_c },
             },
             collision,
+            marker_velocity: capsim_capsule::MarkerVelocity::default(),
         })
     }
 }
@@ -229,6 +230,11 @@ pub struct CapsuleSection {
     /// Marker integrator: "rk4-linear" (default: the paper's RK4 on the field linearized
     /// about each marker, one interpolation per step), "rk4" (four interpolations) or "euler".
     pub integrator: capsim_ibm::Integrator,
+    /// Which fluid velocity moves the markers: "post-stream" (default: the moments of the
+    /// populations after the step) or "collision" (the velocity the step's collision used,
+    /// stored by the sweep: a 4–9 % faster step, T* 6.8 % shorter at resolution 12 and
+    /// 2.1 % at 16; docs/accuracy.md, "Which velocity moves the markers").
+    pub marker_velocity: capsim_capsule::MarkerVelocity,
     /// Immersed-boundary kernel: "peskin4" (default, the paper's), "roma3" or "hat2". Roma's
     /// 3-point kernel at resolution 12 gives the near-axis lift of Peskin's at 24
     /// (docs/accuracy.md, session 7).
@@ -253,6 +259,7 @@ impl Default for CapsuleSection {
             mesh_level: p.mesh_level,
             migration_threshold: p.migration_threshold,
             integrator: p.integrator,
+            marker_velocity: p.marker_velocity,
             kernel: p.kernel,
             wall_interpolation: p.wall_interpolation,
             wall_repulsion_range: p.wall_repulsion_range,
@@ -814,6 +821,23 @@ mod tests {
         assert_eq!(s.capsule.unwrap().kernel, capsim_ibm::Kernel::Roma3);
         let e = Scene::parse("[capsule]\nkernel = \"roma4\"\n", "t").unwrap_err();
         assert!(e.to_string().contains("roma4"), "{e}");
+    }
+
+    #[test]
+    fn marker_velocity_is_a_scene_key() {
+        use capsim_capsule::MarkerVelocity;
+        let s = Scene::parse("[capsule]\nr0_over_r = 0.4\n", "t").unwrap();
+        assert_eq!(
+            s.capsule.unwrap().marker_velocity,
+            MarkerVelocity::PostStream
+        );
+        let s = Scene::parse("[capsule]\nmarker_velocity = \"collision\"\n", "t").unwrap();
+        assert_eq!(
+            s.capsule.unwrap().marker_velocity,
+            MarkerVelocity::Collision
+        );
+        let e = Scene::parse("[capsule]\nmarker_velocity = \"stored\"\n", "t").unwrap_err();
+        assert!(e.to_string().contains("stored"), "{e}");
     }
 
     #[test]

@@ -45,6 +45,20 @@ pub enum IbmError {
         /// Box nodes of the geometry passed in.
         got: usize,
     },
+    /// The interpolation read the collision velocity at a node where the last step did not
+    /// store it (outside `Fluid::set_collision_velocity_box`).
+    #[error(
+        "the markers' kernel support reached nodes outside the box where the fluid stored \
+         the collision velocity this step (box x {x:?}, y {y:?}): a marker moved more than \
+         one lattice spacing in one step, which means the run is unstable; lower the lattice \
+         velocity or use marker_velocity = \"post-stream\""
+    )]
+    OutsideVelocityBox {
+        /// The box's x range (half-open, lattice nodes).
+        x: (usize, usize),
+        /// Its y range.
+        y: (usize, usize),
+    },
     /// A step from a prepared cache that cannot run from it.
     #[error("cannot move the markers from the prepared cache: {what}")]
     NotPrepared {

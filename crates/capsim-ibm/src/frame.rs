@@ -45,13 +45,26 @@ pub fn support_planes(
     geom: &Geometry,
     positions: &[Vec3],
 ) -> Option<(usize, usize)> {
+    support_range(kernel, geom, positions, 2)
+}
+
+/// The lattice coordinates along `axis` (0 = x, 1 = y, 2 = z) that the kernel support of
+/// `positions` touches: `(first, count)`, the first wrapped into `0..n` (n the box size along
+/// that axis), so the range may wrap around a periodic axis. `None` without markers or when
+/// the support spans the whole box along that axis. [`support_planes`] is `axis` 2.
+pub fn support_range(
+    kernel: Kernel,
+    geom: &Geometry,
+    positions: &[Vec3],
+    axis: usize,
+) -> Option<(usize, usize)> {
     let (mut lo, mut hi) = (i64::MAX, i64::MIN);
     for &p in positions {
-        let z = first(kernel, p)[2];
-        lo = lo.min(z);
-        hi = hi.max(z);
+        let c = first(kernel, p)[axis];
+        lo = lo.min(c);
+        hi = hi.max(c);
     }
-    let n = geom.nz as i64;
+    let n = [geom.nx, geom.ny, geom.nz][axis] as i64;
     let count = hi.checked_sub(lo)? + kernel.support() as i64;
     (count < n).then(|| (lo.rem_euclid(n) as usize, count as usize))
 }

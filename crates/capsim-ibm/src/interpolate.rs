@@ -113,6 +113,103 @@ impl<T: Real> VelocitySource for FluidVelocity<'_, T> {
     }
 }
 
+/// The velocity that a [`Fluid`]'s last collision used at each node,
+/// u = (Σ c_i f_i + F/2)/ρ of the populations before that step with its force F (Guo's
+/// forcing), as the sweep stored it (`Fluid::enable_collision_velocity`): valid at the fluid
+/// nodes swept with the force field in that step, inside the fluid's velocity box
+/// (`Fluid::set_collision_velocity_box`). Reading a node costs three loads, against the 19
+/// populations of [`FluidVelocity`]; the values are those of the lattice precision.
+///
+/// A read outside the box returns zero and is remembered ([`CollisionVelocity::missed`]):
+/// the caller turns it into an error, never into a silently stale velocity.
+pub struct CollisionVelocity<'a, T: Real> {
+    u: [&'a [T]; 3],
+    geom: &'a Geometry,
+    bx: [(usize, usize); 2],
+    missed: std::sync::atomic::AtomicBool,
+}
+
+impl<'a, T: Real> CollisionVelocity<'a, T> {
+    /// The collision velocity of `fluid`, or `None` if it does not store it.
+    pub fn new(fluid: &'a Fluid<T>) -> Option<Self> {
+        fluid.collision_velocity().map(|u| Self {
+            u,
+            geom: fluid.geometry(),
+            bx: fluid.collision_velocity_box(),
+            missed: false.into(),
+        })
+    }
+
+    /// Whether a node outside the fluid's velocity box was read (its value was not stored
+    /// in this step: the box did not cover the markers' support).
+    pub fn missed(&self) -> bool {
+        self.missed.load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    /// `Err` ([`IbmError::OutsideVelocityBox`]) if a node outside the box was read.
+    pub fn check(&self) -> Result<(), IbmError> {
+        if self.missed() {
+            return Err(IbmError::OutsideVelocityBox {
+                x: self.bx[0],
+                y: self.bx[1],
+            });
+        }
+        Ok(())
+    }
+
+    /// Whether the run of `len` nodes from `(x, y)` lies inside the box (else remember it).
+    #[inline]
+    fn covered(&self, [x, y, _]: [usize; 3], len: usize) -> bool {
+        let [bx, by] = self.bx;
+        let ok = x >= bx.0 && x + len <= bx.1 && y >= by.0 && y < by.1;
+        if !ok {
+            self.missed
+                .store(true, std::sync::atomic::Ordering::Relaxed);
+        }
+        ok
+    }
+}
+
+impl<T: Real> VelocitySource for CollisionVelocity<'_, T> {
+    #[inline]
+    fn velocity(&self, n: usize) -> [f64; 3] {
+        if !self.covered(self.geom.coords(n), 1) {
+            return [0.0; 3];
+        }
+        std::array::from_fn(|a| self.u[a][n].to_f64())
+    }
+
+    fn velocity_runs(&self, runs: &[NodeRun], out: &mut [[f64; 4]]) {
+        for r in runs {
+            let dst = &mut out[r.at..r.at + r.len];
+            if !self.covered(r.coords, r.len) {
+                dst.fill([0.0; 4]);
+                continue;
+            }
+            for a in 0..3 {
+                for (o, v) in dst.iter_mut().zip(&self.u[a][r.node..r.node + r.len]) {
+                    o[a] = v.to_f64();
+                }
+            }
+        }
+    }
+
+    fn sync_source(&self) -> Option<&dyn SyncVelocity> {
+        Some(self)
+    }
+}
+
+impl<T: Real> SyncVelocity for CollisionVelocity<'_, T> {
+    #[inline]
+    fn velocity(&self, n: usize) -> [f64; 3] {
+        VelocitySource::velocity(self, n)
+    }
+
+    fn velocity_runs(&self, runs: &[NodeRun], out: &mut [[f64; 4]]) {
+        VelocitySource::velocity_runs(self, runs, out)
+    }
+}
+
 /// The velocity on the whole tube from a fluid that holds only its half y ≥ j
 /// (`Geometry::mirrored_y`): at a node below the mirror row j it is the mirror image of the
 /// velocity at (x, 2j − y, z), u = (ux, −uy, uz); above it is the inner source's. The
@@ -327,4 +424,57 @@ pub(crate) fn interpolate_cached<S: VelocitySource>(
     scratch
         .cache
         .interpolate(velocities, source, positions, geom, params)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use capsim_lattice::FluidConfig;
+
+    /// The collision velocity is read inside the fluid's velocity box; a read outside it
+    /// returns zero and turns into an error that says what to change, never a stale value.
+    #[test]
+    fn collision_velocity_outside_its_box_is_an_error() {
+        let geom = Geometry::tube(6.0, [0.0, 0.0], 8).unwrap();
+        let mut fluid = Fluid::<f64>::new(
+            geom.clone(),
+            FluidConfig {
+                tau: 0.8,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        fluid.enable_collision_velocity();
+        fluid.set_collision_velocity_box(Some([(4, 5), (5, 3)]));
+        fluid.set_equilibrium(|_, _, _| [0.0, 0.0, 1e-3]);
+        fluid.step([0.0, 0.0, 1e-6]);
+        let inside = geom.index(6, 6, 3);
+        let outside = geom.index(6, 9, 3);
+        assert!(geom.fluid[inside] && geom.fluid[outside]);
+        let src = CollisionVelocity::new(&fluid).unwrap();
+        let u = VelocitySource::velocity(&src, inside);
+        assert!((u[2] - 1e-3).abs() < 1e-5, "{u:?}");
+        assert!(src.check().is_ok());
+        // A run that leaves the box along x (4..9 holds x = 6, 7, 8 but not 9).
+        let mut out = [[1.0; 4]; 4];
+        let run = |x: usize, len: usize| NodeRun {
+            node: geom.index(x, 6, 3),
+            coords: [x, 6, 3],
+            len,
+            at: 0,
+        };
+        VelocitySource::velocity_runs(&src, &[run(6, 3)], &mut out);
+        assert!(src.check().is_ok() && (out[2][2] - 1e-3).abs() < 1e-5);
+        VelocitySource::velocity_runs(&src, &[run(6, 4)], &mut out);
+        assert_eq!(out[0], [0.0; 4]);
+        let e = src.check().unwrap_err().to_string();
+        assert!(
+            e.contains("collision velocity") && e.contains("post-stream"),
+            "{e}"
+        );
+        // A single node outside in y.
+        let src = CollisionVelocity::new(&fluid).unwrap();
+        assert_eq!(VelocitySource::velocity(&src, outside), [0.0; 3]);
+        assert!(src.missed());
+    }
 }

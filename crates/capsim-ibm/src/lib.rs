@@ -23,10 +23,13 @@
 //! 1. **Fluid**: `fluid.step(g(t_n))` — collide and stream with the uniform body force and the
 //!    force field holding the membrane force spread at the end of the previous step
 //!    (computed at X^n). The Guo forcing uses the same force in the velocity moment.
-//! 2. **Interpolate** and 3. **move**: [`advect_markers`] interpolates U at the markers from
-//!    the new fluid state (velocity moment with the same force field, via [`FluidVelocity`])
-//!    and moves them X^n → X^{n+1} (Euler, or RK4 on the frozen field). [`interpolate()`] is
-//!    the bare interpolation.
+//! 2. **Interpolate** and 3. **move**: [`advect_markers`] interpolates U at the markers X^n
+//!    and moves them X^n → X^{n+1} (Euler, or RK4 on the frozen field). The fluid velocity
+//!    is either the velocity moment of the new populations with the same force field
+//!    ([`FluidVelocity`], 19 loads per node; the default of `capsim-capsule`) or the one the
+//!    step's collision used, u^n = (Σ c_i f_i^n + F^n/2)/ρ^n, which the sweep stores for the
+//!    capsule's box ([`CollisionVelocity`], three loads per node). [`interpolate()`] is the
+//!    bare interpolation.
 //! 4. **Membrane force**: `membrane.forces(&mut F, &X^{n+1})` (elastic + bending + volume).
 //!    Optionally `membrane.correct_volume`.
 //! 5. **Spread**: [`clear_spread`] zeroes the nodes written at the previous step, then
@@ -36,9 +39,11 @@
 //!    [`indicator::write_relaxation`] into the fluid's relaxation field (every step or every
 //!    few steps). A λ = 1 scene skips this step and never enables the relaxation field.
 //!
-//! The velocity used to move the markers at step n is thus the fluid velocity at t_{n+1}
-//! computed with the force of X^n: the standard explicit IB–LBM coupling (Krüger et al. 2011,
-//! Comput. Math. Appl. 61, 3485), first order in the coupling whatever the marker integrator.
+//! The velocity used to move the markers at step n is thus the fluid velocity at t_n (the
+//! collision's) or t_{n+1} (the new populations'), computed with the force of X^n: the
+//! standard explicit IB–LBM coupling (Krüger et al. 2011, Comput. Math. Appl. 61, 3485),
+//! first order in the coupling whatever the marker integrator; the two differ by one
+//! lattice step in time (docs/accuracy.md, "Which velocity moves the markers").
 //!
 //! # Near walls
 //! See `docs/coupling.md` (with measurements): interpolation lets solid nodes carry the wall
@@ -63,10 +68,11 @@ pub mod wall;
 
 pub use advect::{advect_markers, advect_prepared, prepare_advection, Integrator};
 pub use error::IbmError;
-pub use frame::support_planes;
+pub use frame::{support_planes, support_range};
 pub use interpolate::{
-    interpolate, interpolate_with_gradient, FieldVelocity, FluidVelocity, IbmParams,
-    InterpolationReport, MirrorVelocity, NodeRun, SyncVelocity, VelocitySource, WallTreatment,
+    interpolate, interpolate_with_gradient, CollisionVelocity, FieldVelocity, FluidVelocity,
+    IbmParams, InterpolationReport, MirrorVelocity, NodeRun, SyncVelocity, VelocitySource,
+    WallTreatment,
 };
 pub use kernel::Kernel;
 pub use scratch::Scratch;

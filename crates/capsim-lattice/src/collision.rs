@@ -83,6 +83,21 @@ pub fn collide_chunk<T: Real, const W: usize>(
     wp: &[T; W],
     wm: &[T; W],
 ) {
+    collide_chunk_velocity(g, force, wp, wm);
+}
+
+/// [`collide_chunk`], returning the velocity of the collision, u = (j + F/2)/ρ per lane
+/// (`[ux, uy, uz][lane]`, lattice units): the fluid velocity at the time of the
+/// populations on entry, with the force acting then (Guo's forcing). The same arithmetic:
+/// the populations on exit are those of [`collide_chunk`] bit for bit.
+#[inline(always)]
+pub fn collide_chunk_velocity<T: Real, const W: usize>(
+    g: &mut [[T; W]; Q],
+    force: &[[T; W]; 3],
+    wp: &[T; W],
+    wm: &[T; W],
+) -> [[T; W]; 3] {
+    let mut u_out = [[T::ZERO; W]; 3];
     let c = |x: f64| T::from_f64(x);
     let (w0, w1, w2) = (c(1.0 / 3.0), c(1.0 / 18.0), c(1.0 / 36.0));
     let (half, three, nine_half, three_half, nine) = (c(0.5), c(3.0), c(4.5), c(1.5), c(9.0));
@@ -123,6 +138,9 @@ pub fn collide_chunk<T: Real, const W: usize>(
         let ux = (jx + half * fx) * inv_rho;
         let uy = (jy + half * fy) * inv_rho;
         let uz = (jz + half * fz) * inv_rho;
+        u_out[0][l] = ux;
+        u_out[1][l] = uy;
+        u_out[2][l] = uz;
         let usq = ux * ux + uy * uy + uz * uz;
         let uf = ux * fx + uy * fy + uz * fz;
         let omp = wp[l];
@@ -165,6 +183,7 @@ pub fn collide_chunk<T: Real, const W: usize>(
         pair!(15, 16, w2, uy + uz, fy + fz);
         pair!(17, 18, w2, uy - uz, fy - fz);
     }
+    u_out
 }
 
 /// Density deviation δρ, momentum j = Σ c_i g_i of one node's populations.

@@ -4,8 +4,8 @@ use crate::collision::Collision;
 use crate::d3q19::{mirror_y, opposite, C, Q, W};
 use crate::geometry::{Geometry, RowSpan, WallRule};
 use crate::kernel::{
-    sweep_rows, wall_pass, BoxDims, FieldForce, FieldRelax, SimdLevel, SyncPtr, UniformForce,
-    UniformRelax, WallEntry,
+    sweep_rows, wall_pass, BoxDims, FieldForce, FieldForceVelocity, FieldRelax, SimdLevel, SyncPtr,
+    UniformForce, UniformRelax, WallEntry,
 };
 use crate::real::Real;
 use rayon::prelude::*;
@@ -166,6 +166,11 @@ pub struct Fluid<T: Real> {
     magic: T,
     relax_field: Option<Vec<T>>,
     force_field: Option<[Vec<T>; 3]>,
+    /// The velocity of the last collision at the nodes swept with the force field, if
+    /// enabled ([`Fluid::enable_collision_velocity`]).
+    collision_velocity: Option<[Vec<T>; 3]>,
+    /// Where the collision velocity is stored: half-open ranges of x and y.
+    velocity_box: [(usize, usize); 2],
     /// The instance's own worker pool; `None` with one thread (nothing is ever spawned).
     pool: Option<Arc<rayon::ThreadPool>>,
     simd: SimdLevel,
@@ -287,6 +292,8 @@ impl<T: Real> Fluid<T> {
             config,
             relax_field: None,
             force_field: None,
+            collision_velocity: None,
+            velocity_box: [(0, geom.nx), (0, geom.ny)],
             pool,
             plane_rows,
             plane_links,
@@ -372,6 +379,59 @@ impl<T: Real> Fluid<T> {
         self.force_field.as_ref()
     }
 
+    /// Switch on the output of the collision velocity: from now on every sweep with the
+    /// force field (all planes of [`Fluid::step`], the held planes of
+    /// [`Fluid::step_overlapped`]) stores at each of its fluid nodes the velocity its
+    /// collision used, u = (Σ c_i f_i + F/2)/ρ (Guo et al. 2002; lattice units), with F the
+    /// uniform force of the step plus the field. That is the fluid velocity at the time of
+    /// the step's pre-collision populations, the one an immersed boundary moves its markers
+    /// with in the standard IB–LBM step (forces at X^n, spread, collide with them, move the
+    /// markers with the same u^n; Krüger et al. 2011). Reading it costs the coupling three
+    /// loads per node instead of the 19 populations' moments; writing it costs the sweep
+    /// 3 values per node of those planes. Requires the force field (enabled here if not).
+    pub fn enable_collision_velocity(&mut self) {
+        self.enable_force_field();
+        let n = self.geom.box_nodes() + crate::kernel::LANES;
+        self.collision_velocity
+            .get_or_insert_with(|| [vec![T::ZERO; n], vec![T::ZERO; n], vec![T::ZERO; n]]);
+    }
+
+    /// The velocity of the last step's collision `[ux, uy, uz][n]` (natural index n,
+    /// lattice units), if enabled: valid at the fluid nodes of the planes that step swept
+    /// with the force field (see [`Fluid::enable_collision_velocity`]), stale elsewhere.
+    pub fn collision_velocity(&self) -> Option<[&[T]; 3]> {
+        self.collision_velocity
+            .as_ref()
+            .map(|v| [&v[0][..], &v[1][..], &v[2][..]])
+    }
+
+    /// Store the collision velocity only in the chunks of 8 nodes along x that reach the
+    /// box `[x, y]` (each `(first, count)` of lattice coordinates, as
+    /// `capsim_ibm::support_range` gives them; a range that wraps around the box is taken
+    /// whole), or at every node (`None`, the default). An immersed boundary sets the box of
+    /// its markers' support before each step, so that the sweep writes the velocity of
+    /// about the nodes the interpolation reads, not of whole planes.
+    pub fn set_collision_velocity_box(&mut self, b: Option<[(usize, usize); 2]>) {
+        let sizes = [self.geom.nx, self.geom.ny];
+        self.velocity_box = std::array::from_fn(|a| match b {
+            Some(r) if r[a].0 + r[a].1 <= sizes[a] => (r[a].0, r[a].0 + r[a].1),
+            _ => (0, sizes[a]),
+        });
+    }
+
+    /// The half-open x and y ranges where the sweeps store the collision velocity
+    /// ([`Fluid::set_collision_velocity_box`]): nodes outside them hold stale values.
+    pub fn collision_velocity_box(&self) -> [(usize, usize); 2] {
+        self.velocity_box
+    }
+
+    /// Raw pointers to the collision-velocity arrays for a sweep (taken from `&mut self`).
+    fn velocity_out(&mut self) -> Option<[SyncPtr<T>; 3]> {
+        self.collision_velocity
+            .as_mut()
+            .map(|v| v.each_mut().map(|a| SyncPtr(a.as_mut_ptr())))
+    }
+
     /// The raw population storage and its layout, for readers that evaluate moments over
     /// contiguous runs of nodes (the immersed boundary's node velocities), which
     /// [`Fluid::populations`] would do one node at a time. With `odd == false` the
@@ -391,11 +451,12 @@ impl<T: Real> Fluid<T> {
     pub fn step(&mut self, body_force: [f64; 3]) {
         let t0 = self.timing.is_some().then(std::time::Instant::now);
         // The populations are written through this pointer only (taken from &mut self).
+        let vel = self.velocity_out();
         let ptr = SyncPtr(self.f.as_mut_ptr());
         let this = &*self;
         let timed = t0.is_some();
         let run = || {
-            let ctx = this.step_ctx(ptr, body_force, this.odd);
+            let ctx = this.step_ctx(ptr, vel, body_force, this.odd);
             let a = timed.then(std::time::Instant::now);
             ctx.sweep(&this.chunks);
             let b = timed.then(std::time::Instant::now);
@@ -486,8 +547,9 @@ impl<T: Real> Fluid<T> {
         let odd = self.odd;
         let times = pool.install(|| {
             // Phase 1: the held planes, with the force field.
+            let vel = self.velocity_out();
             let ptr = SyncPtr(self.f.as_mut_ptr());
-            self.sweep_split_part(ptr, body_force, odd, SplitPart::Held);
+            self.sweep_split_part(ptr, vel, body_force, odd, SplitPart::Held);
             let t1 = std::time::Instant::now();
             // Phase 2: the fluid is at the new time inside the held planes.
             self.odd = !odd;
@@ -508,7 +570,7 @@ impl<T: Real> Fluid<T> {
                     },
                     || {
                         let t = std::time::Instant::now();
-                        this.sweep_split_part(ptr, body_force, odd, SplitPart::Rest);
+                        this.sweep_split_part(ptr, None, body_force, odd, SplitPart::Rest);
                         t.elapsed().as_secs_f64()
                     },
                 )
@@ -545,8 +607,9 @@ impl<T: Real> Fluid<T> {
         let nz = self.geom.nz;
         self.split.plan(held, nz, 1);
         let odd = self.odd;
+        let vel = self.velocity_out();
         let ptr = SyncPtr(self.f.as_mut_ptr());
-        self.sweep_split_part(ptr, body_force, odd, SplitPart::Held);
+        self.sweep_split_part(ptr, vel, body_force, odd, SplitPart::Held);
         let t1 = std::time::Instant::now();
         self.odd = !odd;
         self.steps += 1;
@@ -554,7 +617,7 @@ impl<T: Real> Fluid<T> {
         let t2 = std::time::Instant::now();
         let mut field = self.force_field.take();
         let ptr = SyncPtr(self.f.as_mut_ptr());
-        self.sweep_split_part(ptr, body_force, odd, SplitPart::Rest);
+        self.sweep_split_part(ptr, None, body_force, odd, SplitPart::Rest);
         let t3 = std::time::Instant::now();
         work.concurrent(field.as_mut());
         self.force_field = field;
@@ -575,8 +638,15 @@ impl<T: Real> Fluid<T> {
     /// One part of the current split plan, swept with parity `odd` through `ptr` (taken
     /// from this fluid's populations): its chunks, then its deferred chunk-edge links. The
     /// held part sees the force field; the rest part runs while the field is moved out.
-    fn sweep_split_part(&self, ptr: SyncPtr<T>, body_force: [f64; 3], odd: bool, part: SplitPart) {
-        let ctx = self.step_ctx(ptr, body_force, odd);
+    fn sweep_split_part(
+        &self,
+        ptr: SyncPtr<T>,
+        vel: Option<[SyncPtr<T>; 3]>,
+        body_force: [f64; 3],
+        odd: bool,
+        part: SplitPart,
+    ) {
+        let ctx = self.step_ctx(ptr, vel, body_force, odd);
         let (chunks, deferred) = match part {
             SplitPart::Held => (&self.split.held, &self.split.deferred_held),
             SplitPart::Rest => (&self.split.rest, &self.split.deferred_rest),
@@ -605,10 +675,19 @@ impl<T: Real> Fluid<T> {
     }
 
     /// The context of a sweep of parity `odd` (true: an odd step), with the fields this fluid
-    /// has now.
-    fn step_ctx(&self, ptr: SyncPtr<T>, body_force: [f64; 3], odd: bool) -> StepCtx<'_, T> {
+    /// has now; `vel` (from [`Fluid::velocity_out`]) receives the collision velocity of the
+    /// nodes swept with the force field.
+    fn step_ctx(
+        &self,
+        ptr: SyncPtr<T>,
+        vel: Option<[SyncPtr<T>; 3]>,
+        body_force: [f64; 3],
+        odd: bool,
+    ) -> StepCtx<'_, T> {
         StepCtx {
             ptr,
+            vel,
+            vel_box: self.velocity_box,
             dims: self.dims,
             odd,
             simd: self.simd,
@@ -1266,6 +1345,10 @@ const STATS_CHUNK: usize = 64;
 /// Everything one sweep of one step needs, shared by the threads of the sweep.
 struct StepCtx<'a, T: Real> {
     ptr: SyncPtr<T>,
+    /// Where the sweeps with the force field store the collision velocity, if anywhere.
+    vel: Option<[SyncPtr<T>; 3]>,
+    /// In which x and y ranges (half-open).
+    vel_box: [(usize, usize); 2],
     dims: BoxDims,
     odd: bool,
     simd: SimdLevel,
@@ -1320,22 +1403,31 @@ impl<T: Real> StepCtx<'_, T> {
             }
         };
         let (simd, ptr, dims, odd) = (self.simd, self.ptr, self.dims, self.odd);
-        // Four monomorphized variants: a scene pays only for the fields it has.
+        // Six monomorphized variants: a scene pays only for the fields it has.
         // SAFETY: rows of this box, concurrent calls belong to one step (module `kernel`).
         unsafe {
-            match (self.field, self.relax) {
-                (None, None) => {
+            match (self.field, self.relax, self.vel) {
+                (None, None, _) => {
                     let fs = UniformForce(self.uniform);
                     sweep_rows(simd, ptr, dims, rows, odd, &fs, &self.relax_u, &mut on_row)
                 }
-                (Some(field), None) => {
+                (Some(field), None, None) => {
                     let fs = FieldForce {
                         uniform: self.uniform,
                         field,
                     };
                     sweep_rows(simd, ptr, dims, rows, odd, &fs, &self.relax_u, &mut on_row)
                 }
-                (None, Some(rf)) => {
+                (Some(field), None, Some(out)) => {
+                    let force = FieldForce {
+                        uniform: self.uniform,
+                        field,
+                    };
+                    let [x, y] = self.vel_box;
+                    let fs = FieldForceVelocity { force, out, x, y };
+                    sweep_rows(simd, ptr, dims, rows, odd, &fs, &self.relax_u, &mut on_row)
+                }
+                (None, Some(rf), _) => {
                     let fs = UniformForce(self.uniform);
                     let rl = FieldRelax {
                         omega_plus: rf,
@@ -1343,11 +1435,24 @@ impl<T: Real> StepCtx<'_, T> {
                     };
                     sweep_rows(simd, ptr, dims, rows, odd, &fs, &rl, &mut on_row)
                 }
-                (Some(field), Some(rf)) => {
+                (Some(field), Some(rf), None) => {
                     let fs = FieldForce {
                         uniform: self.uniform,
                         field,
                     };
+                    let rl = FieldRelax {
+                        omega_plus: rf,
+                        magic: self.magic,
+                    };
+                    sweep_rows(simd, ptr, dims, rows, odd, &fs, &rl, &mut on_row)
+                }
+                (Some(field), Some(rf), Some(out)) => {
+                    let force = FieldForce {
+                        uniform: self.uniform,
+                        field,
+                    };
+                    let [x, y] = self.vel_box;
+                    let fs = FieldForceVelocity { force, out, x, y };
                     let rl = FieldRelax {
                         omega_plus: rf,
                         magic: self.magic,
@@ -1549,6 +1654,109 @@ mod tests {
             compare::<f64>(1, wall, &spans);
         }
         compare::<f32>(1, WallRule::Bouzidi, &spans);
+    }
+
+    /// `enable_collision_velocity`: after a step, every fluid node swept with the force field
+    /// holds the velocity of its collision, (j + F/2)/ρ of the populations before the step
+    /// with the step's force (uniform + field); plain steps (all planes) and split steps (the
+    /// held planes), with and without a relaxation field, f64 and f32, both parities. The
+    /// populations are those of a fluid without the output, bit for bit.
+    #[test]
+    fn collision_velocity_is_the_velocity_of_the_collision() {
+        type Box2 = Option<[(usize, usize); 2]>;
+        fn check<T: Real>(
+            threads: usize,
+            relax: bool,
+            split: Option<(usize, usize)>,
+            vbox: Box2,
+            tol: f64,
+        ) {
+            let nz = 16;
+            let geom = Geometry::tube(5.3, [0.31, 0.62], nz).unwrap();
+            let config = FluidConfig {
+                tau: 0.9,
+                threads,
+                ..FluidConfig::default()
+            };
+            let body = [0.0, 0.0, 1e-5];
+            let (start, len) = split.unwrap_or((0, nz));
+            let held = |z: usize| (z + nz - start) % nz < len;
+            let inside = |z: usize| (1..len - 1).contains(&((z + nz - start) % nz));
+            let mut with = Fluid::<T>::new(geom.clone(), config).unwrap();
+            let mut without = Fluid::<T>::new(geom.clone(), config).unwrap();
+            for f in [&mut with, &mut without] {
+                f.set_equilibrium(|x, y, z| {
+                    [1e-3 * (x as f64 - 5.0), 2e-4 * z as f64, 1e-3 * y as f64]
+                });
+                local_force(f, inside);
+                if relax {
+                    for (n, w) in f.enable_relaxation_field().iter_mut().enumerate() {
+                        *w = T::from_f64(1.0 / (0.9 + 0.1 * (n % 7) as f64));
+                    }
+                }
+            }
+            with.enable_collision_velocity();
+            with.set_collision_velocity_box(vbox);
+            let [bx, by] = with.collision_velocity_box();
+            let in_box = |n: usize| {
+                let [x, y, _] = geom.coords(n);
+                (bx.0..bx.1).contains(&x) && (by.0..by.1).contains(&y)
+            };
+            struct Nothing;
+            impl<T: Real> Overlap<T> for Nothing {
+                fn after_held(&mut self, _: &Fluid<T>) {}
+                fn concurrent(&mut self, _: Option<&mut [Vec<T>; 3]>) {}
+            }
+            for step in 0..4 {
+                let expected: Vec<(usize, [f64; 3])> = (0..geom.box_nodes())
+                    .filter(|&n| geom.fluid[n] && held(geom.coords(n)[2]) && in_box(n))
+                    .map(|n| (n, with.density_velocity(n, with.total_force(n, body)).1))
+                    .collect();
+                match split {
+                    None => {
+                        with.step(body);
+                        without.step(body);
+                    }
+                    Some((start, len)) => {
+                        let span = PlaneSpan { start, len };
+                        with.step_overlapped(body, span, &mut Nothing);
+                        without.step_overlapped(body, span, &mut Nothing);
+                    }
+                }
+                let u = with.collision_velocity().unwrap();
+                let mut worst = 0.0f64;
+                for &(n, e) in &expected {
+                    for a in 0..3 {
+                        worst = worst.max((u[a][n].to_f64() - e[a]).abs());
+                    }
+                }
+                assert!(
+                    worst <= tol,
+                    "{} threads {threads} relax {relax} split {split:?} box {vbox:?} step {step}: \
+                     {worst:e}",
+                    T::NAME
+                );
+                assert!(expected.len() > 20, "{} nodes", expected.len());
+                assert_eq!(with.population_storage(), without.population_storage());
+            }
+        }
+        // f64: the same sums in another order (velocities ~1e-3, so 1e-16 relative).
+        // A box that cuts the rows (x 3..7 of 0..13) and skips rows (y 5..9), and one that
+        // wraps in y (taken whole).
+        let cut = Some([(3, 4), (5, 4)]);
+        let wraps = Some([(2, 9), (10, 6)]);
+        for (threads, relax, split, vbox) in [
+            (1, false, None, None),
+            (2, true, None, cut),
+            (1, false, Some((3, 6)), cut),
+            (2, false, Some((12, 7)), None),
+            (2, true, Some((3, 6)), wraps),
+        ] {
+            check::<f64>(threads, relax, split, vbox, 1e-17);
+            // f32: the sweep's sums in f32 against f64 sums of the same f32 deviations
+            // (|u| up to 1e-2 here: 1e-8 is ~17 ulp; 1.4e-9 measured).
+            check::<f32>(threads, relax, split, vbox, 1e-8);
+        }
     }
 
     /// A flow symmetric about the plane y = j through the axis, on the whole tube and on

@@ -50,7 +50,7 @@
 //! (`Fluid::step_overlapped`): the planes around a capsule first, the others beside the
 //! coupling.
 
-use crate::collision::{collide_chunk, omega_minus};
+use crate::collision::{collide_chunk_velocity, omega_minus};
 use crate::d3q19::{opposite, C, Q};
 use crate::geometry::RowSpan;
 use crate::real::Real;
@@ -92,7 +92,24 @@ impl BoxDims {
 pub(crate) trait LaneForce<T: Real>: Sync {
     /// True when the force is the same at every node (filled once per sweep).
     const UNIFORM: bool;
+    /// True when the sweep hands the collision velocity of every node to [`Self::store_u`].
+    const STORES_U: bool = false;
     fn fill(&self, node0: usize, lanes: usize, out: &mut [[T; LANES]; 3]);
+    /// Store the collision velocity `u[a][l]` of the nodes `node0 .. node0 + lanes`, the
+    /// chunk at offset `x` of `row`.
+    ///
+    /// # Safety
+    /// Only called when [`Self::STORES_U`]; the nodes belong to the caller's rows.
+    #[inline(always)]
+    unsafe fn store_u(
+        &self,
+        _row: &RowSpan,
+        _x: usize,
+        _node0: usize,
+        _lanes: usize,
+        _u: &[[T; LANES]; 3],
+    ) {
+    }
 }
 
 /// Per-lane relaxation rates.
@@ -127,6 +144,47 @@ impl<T: Real> LaneForce<T> for FieldForce<'_, T> {
             let src = &self.field[a][node0..node0 + lanes];
             for l in 0..lanes {
                 out[a][l] = self.uniform[a] + src[l];
+            }
+        }
+    }
+}
+
+/// [`FieldForce`] that also stores the velocity of each node's collision,
+/// u = (j + F/2)/ρ, into three box-sized arrays (`Fluid::enable_collision_velocity`), in
+/// the chunks that reach the box `x` × `y` (half-open ranges of lattice coordinates).
+pub(crate) struct FieldForceVelocity<'a, T> {
+    pub force: FieldForce<'a, T>,
+    /// ux, uy, uz, natural index; every thread writes the nodes of its own rows only.
+    pub out: [SyncPtr<T>; 3],
+    pub x: (usize, usize),
+    pub y: (usize, usize),
+}
+impl<T: Real> LaneForce<T> for FieldForceVelocity<'_, T> {
+    const UNIFORM: bool = false;
+    const STORES_U: bool = true;
+    #[inline(always)]
+    fn fill(&self, node0: usize, lanes: usize, out: &mut [[T; LANES]; 3]) {
+        self.force.fill(node0, lanes, out)
+    }
+    #[inline(always)]
+    unsafe fn store_u(
+        &self,
+        row: &RowSpan,
+        x: usize,
+        node0: usize,
+        lanes: usize,
+        u: &[[T; LANES]; 3],
+    ) {
+        let x0 = row.x0 + x;
+        if row.y < self.y.0 || row.y >= self.y.1 || x0 + lanes <= self.x.0 || x0 >= self.x.1 {
+            return;
+        }
+        for a in 0..3 {
+            let p = self.out[a].0.add(node0);
+            if lanes == LANES {
+                std::ptr::copy_nonoverlapping(u[a].as_ptr(), p, LANES);
+            } else {
+                store_partial(p, &u[a], lanes);
             }
         }
     }
@@ -296,7 +354,10 @@ unsafe fn sweep_rows_body<T: Real, FS: LaneForce<T>, RS: LaneRelax<T>>(
             if !RS::UNIFORM {
                 rs.fill(n0 + x, LANES, &mut wp, &mut wm);
             }
-            collide_chunk(&mut g, &force, &wp, &wm);
+            let u = collide_chunk_velocity(&mut g, &force, &wp, &wm);
+            if FS::STORES_U {
+                fs.store_u(row, x, n0 + x, LANES, &u);
+            }
             for i in 0..Q {
                 let p = f.add(outs[i] + x);
                 for l in 0..LANES {
@@ -325,7 +386,10 @@ unsafe fn sweep_rows_body<T: Real, FS: LaneForce<T>, RS: LaneRelax<T>>(
                 wm = [T::ONE; LANES];
                 rs.fill(n0 + x, lanes, &mut wp, &mut wm);
             }
-            collide_chunk(&mut g, &force, &wp, &wm);
+            let u = collide_chunk_velocity(&mut g, &force, &wp, &wm);
+            if FS::STORES_U {
+                fs.store_u(row, x, n0 + x, lanes, &u);
+            }
             for i in 0..Q {
                 store_partial(f.add(outs[i] + x), &g[i], lanes);
             }
