@@ -42,8 +42,8 @@ use capsim_lattice::{
     Fluid, FluidConfig, FluidError, Geometry, Overlap, PlaneSpan, PulsatileForcing, Real, Shape,
 };
 use capsim_membrane::{
-    suggest_level, BendingParams, ElasticParams, Law, Membrane, MembraneError, MembraneParams,
-    Vec3, Workspace,
+    suggest_level, BendingParams, ElasticParams, ElementSubset, Law, Membrane, MembraneError,
+    MembraneParams, Vec3, Workspace,
 };
 use capsim_units::{TubeUnits, TubeUnitsInput, UnitsError};
 use serde::{Deserialize, Serialize};
@@ -116,6 +116,9 @@ pub struct MirrorMarkers {
     forces: Vec<Vec3>,
     /// The immersed-boundary scratch for `positions`.
     scratch: Scratch,
+    /// The membrane elements that touch a moving marker ([`MirrorMarkers::use_membrane`]):
+    /// the forces of the moving markers need only these.
+    elements: Option<ElementSubset>,
 }
 
 impl MirrorMarkers {
@@ -185,7 +188,20 @@ impl MirrorMarkers {
             on_plane_slots,
             lower,
             scratch: Scratch::new(geom, n, kernel),
+            elements: None,
         })
+    }
+
+    /// Lets the force evaluation skip the elements of `membrane` that touch no moving marker:
+    /// the spreading reads only the moving markers' forces, and `Membrane::forces_on` gives
+    /// them bit for bit (about 45 % of the elements are skipped).
+    pub fn use_membrane(&mut self, membrane: &Membrane) -> Result<(), CapsuleError> {
+        let mut wanted = vec![false; membrane.n_nodes()];
+        for &k in &self.upper {
+            wanted[k as usize] = true;
+        }
+        self.elements = Some(membrane.elements_touching(&wanted)?);
+        Ok(())
     }
 
     /// Copies the markers that move from the whole mesh.
@@ -524,7 +540,11 @@ fn forces_and_spread<T: Real>(
     let t1 = std::time::Instant::now();
     membrane.correct_volume(state.positions, state.workspace, true)?;
     let t2 = std::time::Instant::now();
-    membrane.forces(state.forces, state.positions)?;
+    // A half domain spreads the moving markers' forces only: the elements touching them.
+    match state.mirror.as_deref().and_then(|m| m.elements.as_ref()) {
+        Some(subset) => membrane.forces_on(state.forces, state.positions, subset)?,
+        None => membrane.forces(state.forces, state.positions)?,
+    };
     if let Some(r) = repulsion {
         r.add(state.forces, state.positions);
     }
@@ -1156,7 +1176,9 @@ impl<T: Real> CapsuleInTube<T> {
         };
         let scratch = Scratch::new(&geom, n, ibm.kernel);
         let mirror = if mirrored {
-            Some(MirrorMarkers::new(&positions, axis[1], &geom, ibm.kernel)?)
+            let mut m = MirrorMarkers::new(&positions, axis[1], &geom, ibm.kernel)?;
+            m.use_membrane(&membrane)?;
+            Some(m)
         } else {
             None
         };

@@ -192,13 +192,35 @@ pub fn bending_forces(
     reference: &BendingReference,
     kb: f64,
 ) -> Result<f64, MembraneError> {
+    bending_forces_over(forces, positions, reference, kb, 0..reference.hinges.len())
+}
+
+/// [`bending_forces`] over the hinges `hinges` only (indices into `reference.hinges`,
+/// increasing): a node all of whose hinges are listed receives its full force bit for bit
+/// (as [`crate::elastic::elastic_forces_over`]). Indices out of range are an error.
+pub fn bending_forces_over(
+    forces: &mut [Vec3],
+    positions: &[Vec3],
+    reference: &BendingReference,
+    kb: f64,
+    hinges: impl Iterator<Item = usize> + Clone,
+) -> Result<f64, MembraneError> {
     reference.check("positions", positions.len())?;
     reference.check("forces", forces.len())?;
     if kb == 0.0 {
         return Ok(0.0);
     }
+    let n = reference.hinges.len();
+    if let Some(bad) = hinges.clone().find(|&k| k >= n) {
+        return Err(MembraneError::LengthMismatch {
+            what: "hinge index + 1 (element subset)",
+            expected: n,
+            got: bad + 1,
+        });
+    }
     let mut energy = 0.0;
-    for (&h, &[c0, s0]) in reference.hinges.iter().zip(&reference.rest) {
+    for k in hinges {
+        let (h, [c0, s0]) = (reference.hinges[k], reference.rest[k]);
         let (cos, sin, e, n0, n1, nn0, nn1) = hinge_geometry(positions, h);
         // cos(θ−θ0) and sin(θ−θ0) without trigonometric calls.
         let cd = cos * c0 + sin * s0;

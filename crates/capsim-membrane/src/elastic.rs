@@ -242,22 +242,53 @@ pub fn elastic_forces(
     reference: &ElasticReference,
     params: &ElasticParams,
 ) -> Result<f64, MembraneError> {
+    elastic_forces_over(
+        forces,
+        positions,
+        reference,
+        params,
+        0..reference.triangles.len(),
+    )
+}
+
+/// [`elastic_forces`] over the triangles `elements` only (indices into
+/// `reference.triangles`, increasing): a node all of whose triangles are listed receives the
+/// same contributions in the same order, so its force is the full one bit for bit; the
+/// others' are partial. Returns the listed triangles' energy. Indices out of range are an
+/// error.
+pub fn elastic_forces_over(
+    forces: &mut [Vec3],
+    positions: &[Vec3],
+    reference: &ElasticReference,
+    params: &ElasticParams,
+    elements: impl Iterator<Item = usize> + Clone,
+) -> Result<f64, MembraneError> {
     reference.check("positions", positions.len())?;
     reference.check("forces", forces.len())?;
+    let n = reference.triangles.len();
+    if let Some(bad) = elements.clone().find(|&t| t >= n) {
+        return Err(MembraneError::LengthMismatch {
+            what: "triangle index + 1 (element subset)",
+            expected: n,
+            got: bad + 1,
+        });
+    }
     let gs = params.gs;
     let mut energy = 0.0;
     // The law is matched once, outside the loop, so that each loop is monomorphised.
     match params.law {
         Law::NeoHookean => {
             let w = |i1: f64, i2: f64| Law::NeoHookean.evaluate(gs, i1, i2);
-            for (tri, el) in reference.triangles.iter().zip(&reference.elements) {
-                energy += element_kernel(forces, positions, *tri, el, &w);
+            for t in elements {
+                let (tri, el) = (reference.triangles[t], &reference.elements[t]);
+                energy += element_kernel(forces, positions, tri, el, &w);
             }
         }
         Law::Skalak { c } => {
             let w = |i1: f64, i2: f64| Law::Skalak { c }.evaluate(gs, i1, i2);
-            for (tri, el) in reference.triangles.iter().zip(&reference.elements) {
-                energy += element_kernel(forces, positions, *tri, el, &w);
+            for t in elements {
+                let (tri, el) = (reference.triangles[t], &reference.elements[t]);
+                energy += element_kernel(forces, positions, tri, el, &w);
             }
         }
     }

@@ -31,7 +31,7 @@ pub use bending::{BendingMapping, BendingParams};
 pub use diagnostics::{EquivalentEllipsoid, ShearDeformation};
 pub use elastic::{ElasticParams, Law};
 pub use error::MembraneError;
-pub use membrane::{Energies, Membrane, MembraneParams, Workspace};
+pub use membrane::{ElementSubset, Energies, Membrane, MembraneParams, Workspace};
 pub use mesh::{suggest_level, EdgeStats, Mesh};
 pub use vec3::Vec3;
 pub use verify::{verify_all, MembraneVerifyReport};

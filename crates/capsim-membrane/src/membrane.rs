@@ -69,6 +69,15 @@ pub struct Workspace {
     gradient: Vec<Vec3>,
 }
 
+/// A subset of a membrane's elements ([`Membrane::elements_touching`]), in increasing order.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct ElementSubset {
+    /// Triangle indices.
+    pub triangles: Vec<u32>,
+    /// Bending hinge indices.
+    pub hinges: Vec<u32>,
+}
+
 /// A capsule membrane model: topology, reference state and parameters.
 #[derive(Clone, Debug)]
 pub struct Membrane {
@@ -150,6 +159,65 @@ impl Membrane {
             forces,
             positions,
             &self.mesh.triangles,
+            self.v0,
+            self.params.volume_penalty,
+        );
+        Ok(Energies {
+            elastic,
+            bending,
+            volume,
+        })
+    }
+
+    /// The elements (triangles and bending hinges) that touch at least one node with
+    /// `wanted[node]`: [`Membrane::forces_on`] over them gives those nodes their full force.
+    pub fn elements_touching(&self, wanted: &[bool]) -> Result<ElementSubset, MembraneError> {
+        self.mesh.check_len("node flags", wanted.len())?;
+        let any = |nodes: &[usize]| nodes.iter().any(|&n| wanted[n]);
+        Ok(ElementSubset {
+            triangles: (0..self.mesh.triangles.len() as u32)
+                .filter(|&t| any(&self.mesh.triangles[t as usize]))
+                .collect(),
+            hinges: (0..self.bending.hinges.len() as u32)
+                .filter(|&h| any(&self.bending.hinges[h as usize]))
+                .collect(),
+        })
+    }
+
+    /// [`Membrane::forces`] over the elements of `subset` only: every node that
+    /// [`Membrane::elements_touching`] was asked for gets its force bit for bit (the same
+    /// contributions in the same order); the other nodes' forces are partial and must not be
+    /// used. The volume penalty's volume is the whole mesh's. Returns the listed elements'
+    /// energies. Allocation-free.
+    pub fn forces_on(
+        &self,
+        forces: &mut [Vec3],
+        positions: &[Vec3],
+        subset: &ElementSubset,
+    ) -> Result<Energies, MembraneError> {
+        self.mesh.check_len("positions", positions.len())?;
+        self.mesh.check_len("forces", forces.len())?;
+        forces.iter_mut().for_each(|f| *f = Vec3::ZERO);
+        let tris = subset.triangles.iter().map(|&t| t as usize);
+        let elastic = crate::elastic::elastic_forces_over(
+            forces,
+            positions,
+            &self.elastic,
+            &self.params.elastic,
+            tris.clone(),
+        )?;
+        let bending = crate::bending::bending_forces_over(
+            forces,
+            positions,
+            &self.bending,
+            self.kb,
+            subset.hinges.iter().map(|&h| h as usize),
+        )?;
+        let volume = crate::volume::volume_penalty_forces_over(
+            forces,
+            positions,
+            &self.mesh.triangles,
+            tris,
             self.v0,
             self.params.volume_penalty,
         );
@@ -243,6 +311,40 @@ mod tests {
         assert_eq!(e.bending, 0.0);
         assert_eq!(e.elastic, ee);
         assert_eq!(f, g);
+    }
+
+    /// `forces_on` over the elements touching a set of nodes gives those nodes the force of
+    /// `forces` bit for bit (elastic Skalak, bending and the volume penalty), with about
+    /// half the elements for half the nodes.
+    #[test]
+    fn forces_on_a_subset_are_the_full_forces_of_its_nodes() {
+        let mut p = params(0.5);
+        p.elastic.law = Law::Skalak { c: 10.0 };
+        p.volume_penalty = 3.0;
+        let m = Membrane::icosphere(3, 6.0, p).unwrap();
+        let mut x = m.initial_positions(Vec3::ZERO);
+        crate::rng::perturb(&mut x, 0.2, 7);
+        let wanted: Vec<bool> = x.iter().map(|q| q.y >= 0.0).collect();
+        let subset = m.elements_touching(&wanted).unwrap();
+        let share = subset.triangles.len() as f64 / m.mesh.triangles.len() as f64;
+        assert!((0.5..0.62).contains(&share), "{share}");
+        let mut full = vec![Vec3::ZERO; m.n_nodes()];
+        m.forces(&mut full, &x).unwrap();
+        let mut part = vec![Vec3::new(1.0, 1.0, 1.0); m.n_nodes()];
+        m.forces_on(&mut part, &x, &subset).unwrap();
+        for (k, &w) in wanted.iter().enumerate() {
+            if w {
+                assert_eq!(part[k], full[k], "node {k}");
+            }
+        }
+        // The other nodes are not all complete: the subset is a real cut.
+        assert!((0..m.n_nodes()).any(|k| !wanted[k] && part[k] != full[k]));
+        // An index beyond the mesh is refused.
+        let bad = ElementSubset {
+            triangles: vec![u32::MAX],
+            hinges: Vec::new(),
+        };
+        assert!(m.forces_on(&mut part, &x, &bad).is_err());
     }
 
     #[test]

@@ -47,6 +47,19 @@ pub fn volume_penalty_forces(
     v0: f64,
     kv: f64,
 ) -> f64 {
+    volume_penalty_forces_over(forces, positions, triangles, 0..triangles.len(), v0, kv)
+}
+
+/// [`volume_penalty_forces`] with the forces of the triangles `elements` only (the volume is
+/// the whole mesh's); see `Membrane::forces_on`. Indices must be below `triangles.len()`.
+pub fn volume_penalty_forces_over(
+    forces: &mut [Vec3],
+    positions: &[Vec3],
+    triangles: &[[usize; 3]],
+    elements: impl Iterator<Item = usize>,
+    v0: f64,
+    kv: f64,
+) -> f64 {
     if kv == 0.0 {
         return 0.0;
     }
@@ -54,7 +67,7 @@ pub fn volume_penalty_forces(
     let k = -kv * (v / v0 - 1.0);
     let o = positions.first().copied().unwrap_or(Vec3::ZERO);
     let s = k / 6.0;
-    for t in triangles {
+    for t in elements.map(|e| &triangles[e]) {
         let (a, b, c) = (
             positions[t[0]] - o,
             positions[t[1]] - o,
