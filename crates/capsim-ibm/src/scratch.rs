@@ -57,7 +57,7 @@ impl Scratch {
     /// at least the nodes that received force; a node of a row left by a rebuilt box can
     /// count twice).
     pub fn touched_nodes(&self) -> usize {
-        self.spread.touched
+        self.spread.touched()
     }
 
     pub(crate) fn check(&self, geom: &Geometry) -> Result<(), IbmError> {

@@ -83,19 +83,40 @@ pub(crate) struct SpreadBox {
     spans: Vec<(u32, u32)>,
     /// (first node, length) written since the last clear outside the spans.
     runs: Vec<(usize, usize)>,
-    /// Fluid nodes in the spans and runs.
-    pub(crate) touched: usize,
+    /// Fluid nodes in the runs (the spans' are counted when asked: [`SpreadBox::touched`]).
+    run_nodes: usize,
     /// Markers whose support reaches each z-plane of the box, in marker order.
     plane_markers: Vec<Vec<u32>>,
 }
 
 impl SpreadBox {
+    /// Fluid nodes in the spans and runs written since the last clear (a diagnostic: counted
+    /// here, not in the spreading's inner loop).
+    pub(crate) fn touched(&self) -> usize {
+        let spans: usize = self
+            .spans
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| (s.0 & !FRESH) < s.1)
+            .map(|(r, s)| {
+                count_bits(
+                    &self.fluid[r * self.words..][..self.words],
+                    s.0 & !FRESH,
+                    s.1,
+                )
+            })
+            .sum();
+        spans + self.run_nodes
+    }
+
     /// Moves the spans of the current box to `runs` (before the box changes).
     fn spans_to_runs(&mut self, geom: &Geometry) {
         let ey = self.frame.extent[1];
         let (size, _) = axes(geom);
         for (r, span) in self.spans.iter_mut().enumerate() {
             if span.0 < span.1 {
+                self.run_nodes +=
+                    count_bits(&self.fluid[r * self.words..][..self.words], span.0, span.1);
                 let y = self.frame.lattice(1, r % ey, size[1]);
                 let z = self.frame.lattice(2, r / ey, size[2]);
                 let n = geom.index(self.frame.origin[0] + span.0 as usize, y, z);
@@ -145,7 +166,7 @@ impl SpreadBox {
     fn forget(&mut self) {
         self.spans.iter_mut().for_each(|s| *s = NO_SPAN);
         self.runs.clear();
-        self.touched = 0;
+        self.run_nodes = 0;
     }
 
     /// Σ_fluid δ_h over the support with box coordinates `l`, in the separable order of
@@ -361,8 +382,7 @@ pub fn spread<T: Real>(
     let per_task = ez.div_ceil(tasks).max(1);
     let (plans_ref, lists, fluid_mask, words) = (&plans, &sb.plane_markers, &sb.fluid, sb.words);
     // One task: box planes `first ..` (as many as `spans` holds) with one plane buffer.
-    let task = |(t, (buf, spans)): TaskSlices<'_, T>| -> usize {
-        let mut grown = 0;
+    let task = |(t, (buf, spans)): TaskSlices<'_, T>| {
         for (q, spans) in spans.chunks_mut(ey).enumerate() {
             let lz = t * per_task + q;
             let list = &lists[lz];
@@ -371,18 +391,12 @@ pub fn spread<T: Real>(
             }
             for &m in list {
                 let pl = &plans_ref[m as usize];
-                grown += match pl.st.width {
-                    4 if pl.full => {
-                        add_marker::<T, 4>(pl, lz, ex, ey, words, fluid_mask, buf, spans)
-                    }
-                    3 if pl.full => {
-                        add_marker::<T, 3>(pl, lz, ex, ey, words, fluid_mask, buf, spans)
-                    }
-                    2 if pl.full => {
-                        add_marker::<T, 2>(pl, lz, ex, ey, words, fluid_mask, buf, spans)
-                    }
-                    _ => add_marker_general(pl, lz, ex, ey, words, fluid_mask, buf, spans),
-                };
+                match pl.st.width {
+                    4 if pl.full => add_marker::<T, 4>(pl, lz, ex, buf, spans),
+                    3 if pl.full => add_marker::<T, 3>(pl, lz, ex, buf, spans),
+                    2 if pl.full => add_marker::<T, 2>(pl, lz, ex, buf, spans),
+                    _ => add_marker_general(pl, lz, ex, buf, spans),
+                }
             }
             // Write-back of the rows written by this spread (fluid nodes only); the buffer
             // rows return to zero.
@@ -409,7 +423,6 @@ pub fn spread<T: Real>(
                 }
             }
         }
-        grown
     };
     let buf = typed::<T>(&mut sb.buf_f32, &mut sb.buf_f64);
     let spans = &mut sb.spans;
@@ -422,20 +435,17 @@ pub fn spread<T: Real>(
             task(a)
         }
     };
-    let grown: usize = if pool {
+    if pool {
         buf.par_chunks_mut(ex * ey)
             .zip(spans.par_chunks_mut(per_task * ey))
             .enumerate()
-            .map(task)
-            .sum()
+            .for_each(task);
     } else {
         buf.chunks_mut(ex * ey)
             .zip(spans.chunks_mut(per_task * ey))
             .enumerate()
-            .map(task)
-            .sum()
-    };
-    sb.touched += grown;
+            .for_each(task);
+    }
     scratch.spread_plans = plans;
     Ok(report)
 }
@@ -451,8 +461,7 @@ unsafe fn with_avx2<R>(f: impl FnOnce() -> R) -> R {
 }
 
 /// Adds the contributions of marker `pl` to box plane `lz` (the task's plane buffer `buf`)
-/// and widens the spans of its rows; returns the fluid nodes the spans gain. `W`: the
-/// kernel width, for a support with every x and y inside the lattice (`pl.full`): each row
+/// and widens the spans of its rows. `W`: the kernel width, for a support with every x and y inside the lattice (`pl.full`): each row
 /// is `W` consecutive entries, one 4-lane multiply, conversion and add per node.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
@@ -460,16 +469,12 @@ fn add_marker<T: Real, const W: usize>(
     pl: &SpreadPlan,
     lz: usize,
     ex: usize,
-    ey: usize,
-    words: usize,
-    fluid_mask: &[u64],
     buf: &mut [[T; 4]],
     spans: &mut [(u32, u32)],
-) -> usize {
+) {
     let s = &pl.st;
     let g = [pl.g[0], pl.g[1], pl.g[2], 0.0];
     let lx0 = pl.l[0][0];
-    let mut grown = 0;
     for k in (0..W).filter(|&k| pl.l[2][k] == lz) {
         for j in 0..W {
             let ly = pl.l[1][j];
@@ -483,15 +488,9 @@ fn add_marker<T: Real, const W: usize>(
                     row[i][c] += T::from_f64(g[c] * w);
                 }
             }
-            grown += widen(
-                &mut spans[ly],
-                lx0 as u32,
-                (lx0 + W) as u32,
-                &fluid_mask[(ly + ey * lz) * words..][..words],
-            );
+            widen(&mut spans[ly], lx0 as u32, (lx0 + W) as u32);
         }
     }
-    grown
 }
 
 /// [`add_marker`] for any support (coordinates outside the lattice are skipped).
@@ -500,14 +499,10 @@ fn add_marker_general<T: Real>(
     pl: &SpreadPlan,
     lz: usize,
     ex: usize,
-    ey: usize,
-    words: usize,
-    fluid_mask: &[u64],
     buf: &mut [[T; 4]],
     spans: &mut [(u32, u32)],
-) -> usize {
+) {
     let s = &pl.st;
-    let mut grown = 0;
     for k in (0..s.width).filter(|&k| pl.l[2][k] == lz) {
         for j in 0..s.width {
             let ly = pl.l[1][j];
@@ -530,29 +525,18 @@ fn add_marker_general<T: Real>(
                 lo = lo.min(lx as u32);
                 hi = hi.max(lx as u32 + 1);
             }
-            grown += widen(
-                &mut spans[ly],
-                lo,
-                hi,
-                &fluid_mask[(ly + ey * lz) * words..][..words],
-            );
+            if lo < hi {
+                widen(&mut spans[ly], lo, hi);
+            }
         }
     }
-    grown
 }
 
-/// Widens `span` to cover [lo, hi) and flags it [`FRESH`]; returns the fluid nodes gained.
+/// Widens `span` to cover [lo, hi) and flags it [`FRESH`].
 #[inline(always)]
-fn widen(span: &mut (u32, u32), lo: u32, hi: u32, mask: &[u64]) -> usize {
+fn widen(span: &mut (u32, u32), lo: u32, hi: u32) {
     let (slo, shi) = (span.0 & !FRESH, span.1);
-    let mut grown = 0;
-    if lo < slo || hi > shi {
-        let (nlo, nhi) = (lo.min(slo), hi.max(shi));
-        grown = count_bits(mask, nlo, nhi) - count_bits(mask, slo, shi);
-        *span = (nlo, nhi);
-    }
-    span.0 |= FRESH;
-    grown
+    *span = (lo.min(slo) | FRESH, hi.max(shi));
 }
 
 /// Set bits of `mask` in [lo, hi) (0 for an empty span).
@@ -614,7 +598,7 @@ pub fn clear_spread<T: Real>(force_field: &mut [Vec<T>; 3], scratch: &mut Scratc
         }
     }
     sb.runs.clear();
-    sb.touched = 0;
+    sb.run_nodes = 0;
 }
 
 /// Records every node where `force_field` is non-zero as written by the last spread, so that
@@ -633,7 +617,7 @@ pub fn adopt_spread<T: Real>(force_field: &[Vec<T>; 3], scratch: &mut Scratch) {
                 i += 1;
             }
             sb.runs.push((start, i - start));
-            sb.touched += i - start;
+            sb.run_nodes += i - start;
         } else {
             i += 1;
         }
