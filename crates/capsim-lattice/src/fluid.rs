@@ -347,6 +347,7 @@ impl<T: Real> Fluid<T> {
         Q * t
             + self.relax_field.as_ref().map_or(0, |_| t)
             + self.force_field.as_ref().map_or(0, |_| 3 * t)
+            + self.collision_velocity.as_ref().map_or(0, |_| 3 * t)
     }
 
     /// Switch on a per-node relaxation field (viscosity contrast), initialised to the
@@ -1696,6 +1697,11 @@ mod tests {
                 }
             }
             with.enable_collision_velocity();
+            // A scene that stores it pays 3 values per node, one that does not nothing.
+            assert_eq!(
+                with.bytes_per_node(),
+                without.bytes_per_node() + 3 * std::mem::size_of::<T>()
+            );
             with.set_collision_velocity_box(vbox);
             let [bx, by] = with.collision_velocity_box();
             let in_box = |n: usize| {
