@@ -1,5 +1,5 @@
-//! The two marker velocities (`MarkerVelocity::Collision`, the default, against
-//! `PostStream`), same scene, alternated blocks: `cargo run --release -p capsim-bench
+//! The two marker velocities (`MarkerVelocity::PostStream`, the default, against
+//! `Collision`), same scene, alternated blocks: `cargo run --release -p capsim-bench
 //! --example marker_velocity -- [diameter] [steps] [rounds] [threads] [u]`. Prints the best
 //! and median ms per step of each, the phases of a split step (per step, over all blocks),
 //! and the r/R and D12 difference after all the blocks.

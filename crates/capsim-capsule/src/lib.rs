@@ -842,7 +842,7 @@ pub struct CapsuleParams {
 /// lattice step in the time the fluid velocity is taken at. docs/accuracy.md ("Which
 /// velocity moves the markers") has the measured difference: none in the shear validation
 /// (D12 equal to 6 digits), but T* in the tube 6.8 % shorter with `Collision` at
-/// resolution 12, u = 0.02 and 2.1 % at resolution 16, u = 0.01, for a step 4–9 % faster.
+/// resolution 12, u = 0.02 and 2.1 % at resolution 16, u = 0.01, for a step 3–6 % faster.
 /// The capsule translates with the flow through the lattice, so the field at a node
 /// changes from step to step and the two velocities are a lattice step apart in time.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]

@@ -129,3 +129,24 @@ fn split_steps_are_bit_identical_to_plain_steps() {
     assert_ne!(last[0], last[2]);
     assert_ne!(last[1], last[3]);
 }
+
+/// The collision velocity with the four-stage RK4 (which reads the fluid at stage positions
+/// up to |U| dt from X^n, inside the stored box's margin of one node) and with the plain step
+/// order: it runs, and the capsule follows the post-stream run to within the one-step
+/// modelling difference.
+#[test]
+fn collision_velocity_runs_with_full_rk4() {
+    let p = |marker_velocity| CapsuleParams {
+        integrator: capsim_capsule::Integrator::Rk4,
+        marker_velocity,
+        ..tiny(1.0, 1)
+    };
+    let mut a = CapsuleInTube::<f32>::new(p(MarkerVelocity::Collision)).unwrap();
+    let mut b = CapsuleInTube::<f32>::new(p(MarkerVelocity::PostStream)).unwrap();
+    let r0 = a.r_over_r();
+    run(&mut a, 200);
+    run(&mut b, 200);
+    let (ra, rb) = (a.r_over_r(), b.r_over_r());
+    assert!((ra - r0).abs() > 1e-4, "the capsule moved: {r0} -> {ra}");
+    assert!((ra - rb).abs() < 1e-3 * r0, "{ra} vs {rb}");
+}

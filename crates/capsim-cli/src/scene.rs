@@ -232,7 +232,7 @@ pub struct CapsuleSection {
     pub integrator: capsim_ibm::Integrator,
     /// Which fluid velocity moves the markers: "post-stream" (default: the moments of the
     /// populations after the step) or "collision" (the velocity the step's collision used,
-    /// stored by the sweep: a 4–9 % faster step, T* 6.8 % shorter at resolution 12 and
+    /// stored by the sweep: a 3–6 % faster step, T* 6.8 % shorter at resolution 12 and
     /// 2.1 % at 16; docs/accuracy.md, "Which velocity moves the markers").
     pub marker_velocity: capsim_capsule::MarkerVelocity,
     /// Immersed-boundary kernel: "peskin4" (default, the paper's), "roma3" or "hat2". Roma's

@@ -46,12 +46,14 @@ pub enum IbmError {
         got: usize,
     },
     /// The interpolation read the collision velocity at a node where the last step did not
-    /// store it (outside `Fluid::set_collision_velocity_box`).
+    /// store it (outside `Fluid::set_collision_velocity_box` or the planes of
+    /// `Fluid::collision_velocity_planes`, or before any step).
     #[error(
         "the markers' kernel support reached nodes outside the box where the fluid stored \
-         the collision velocity this step (box x {x:?}, y {y:?}): a marker moved more than \
-         one lattice spacing in one step, which means the run is unstable; lower the lattice \
-         velocity or use marker_velocity = \"post-stream\""
+         the collision velocity this step (box x {x:?}, y {y:?}, and the planes the step \
+         swept with the force field): a marker moved more than one lattice spacing in one \
+         step, which means the run is unstable; lower the lattice velocity or use \
+         marker_velocity = \"post-stream\""
     )]
     OutsideVelocityBox {
         /// The box's x range (half-open, lattice nodes).

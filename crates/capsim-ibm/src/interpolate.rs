@@ -116,16 +116,20 @@ impl<T: Real> VelocitySource for FluidVelocity<'_, T> {
 /// The velocity that a [`Fluid`]'s last collision used at each node,
 /// u = (Σ c_i f_i + F/2)/ρ of the populations before that step with its force F (Guo's
 /// forcing), as the sweep stored it (`Fluid::enable_collision_velocity`): valid at the fluid
-/// nodes swept with the force field in that step, inside the fluid's velocity box
-/// (`Fluid::set_collision_velocity_box`). Reading a node costs three loads, against the 19
-/// populations of [`FluidVelocity`]; the values are those of the lattice precision.
+/// nodes of the planes the step stored (`Fluid::collision_velocity_planes`) inside the
+/// fluid's velocity box (`Fluid::set_collision_velocity_box`). Reading a node costs three
+/// loads, against the 19 populations of [`FluidVelocity`]; the values are those of the
+/// lattice precision.
 ///
-/// A read outside the box returns zero and is remembered ([`CollisionVelocity::missed`]):
-/// the caller turns it into an error, never into a silently stale velocity.
+/// A read outside those planes or that box (or before any step) returns zero and is
+/// remembered ([`CollisionVelocity::missed`]): the caller turns it into an error
+/// ([`CollisionVelocity::check`]), never into a silently stale velocity.
 pub struct CollisionVelocity<'a, T: Real> {
     u: [&'a [T]; 3],
     geom: &'a Geometry,
     bx: [(usize, usize); 2],
+    /// `(first, count)` of the stored planes; `None`: nothing stored yet.
+    planes: Option<(usize, usize)>,
     missed: std::sync::atomic::AtomicBool,
 }
 
@@ -136,6 +140,7 @@ impl<'a, T: Real> CollisionVelocity<'a, T> {
             u,
             geom: fluid.geometry(),
             bx: fluid.collision_velocity_box(),
+            planes: fluid.collision_velocity_planes(),
             missed: false.into(),
         })
     }
@@ -157,11 +162,19 @@ impl<'a, T: Real> CollisionVelocity<'a, T> {
         Ok(())
     }
 
-    /// Whether the run of `len` nodes from `(x, y)` lies inside the box (else remember it).
+    /// Whether the run of `len` nodes from `(x, y, z)` lies inside the box and the stored
+    /// planes (else remember it).
     #[inline]
-    fn covered(&self, [x, y, _]: [usize; 3], len: usize) -> bool {
+    fn covered(&self, [x, y, z]: [usize; 3], len: usize) -> bool {
         let [bx, by] = self.bx;
-        let ok = x >= bx.0 && x + len <= bx.1 && y >= by.0 && y < by.1;
+        let nz = self.geom.nz;
+        let ok = x >= bx.0
+            && x + len <= bx.1
+            && y >= by.0
+            && y < by.1
+            && self
+                .planes
+                .is_some_and(|(first, count)| (z + nz - first) % nz < count);
         if !ok {
             self.missed
                 .store(true, std::sync::atomic::Ordering::Relaxed);
@@ -447,9 +460,18 @@ mod tests {
         fluid.enable_collision_velocity();
         fluid.set_collision_velocity_box(Some([(4, 5), (5, 3)]));
         fluid.set_equilibrium(|_, _, _| [0.0, 0.0, 1e-3]);
-        fluid.step([0.0, 0.0, 1e-6]);
         let inside = geom.index(6, 6, 3);
         let outside = geom.index(6, 9, 3);
+        // Before any step nothing is stored: a read is a miss.
+        let src = CollisionVelocity::new(&fluid).unwrap();
+        assert_eq!(VelocitySource::velocity(&src, inside), [0.0; 3]);
+        assert!(src.check().is_err());
+        // A box whose end overflows is taken whole, never wrapped.
+        fluid.set_collision_velocity_box(Some([(usize::MAX, 2), (5, 3)]));
+        assert_eq!(fluid.collision_velocity_box()[0], (0, geom.nx));
+        fluid.set_collision_velocity_box(Some([(4, 5), (5, 3)]));
+        fluid.step([0.0, 0.0, 1e-6]);
+        assert_eq!(fluid.collision_velocity_planes(), Some((0, geom.nz)));
         assert!(geom.fluid[inside] && geom.fluid[outside]);
         let src = CollisionVelocity::new(&fluid).unwrap();
         let u = VelocitySource::velocity(&src, inside);
@@ -475,6 +497,12 @@ mod tests {
         // A single node outside in y.
         let src = CollisionVelocity::new(&fluid).unwrap();
         assert_eq!(VelocitySource::velocity(&src, outside), [0.0; 3]);
+        assert!(src.missed());
+        // A restored state has no stored velocity until its next step.
+        let saved = fluid.save_state();
+        fluid.restore_state(&saved).unwrap();
+        let src = CollisionVelocity::new(&fluid).unwrap();
+        assert_eq!(VelocitySource::velocity(&src, inside), [0.0; 3]);
         assert!(src.missed());
     }
 }

@@ -461,9 +461,9 @@ unsafe fn with_avx2<R>(f: impl FnOnce() -> R) -> R {
 }
 
 /// Adds the contributions of marker `pl` to box plane `lz` (the task's plane buffer `buf`)
-/// and widens the spans of its rows. `W`: the kernel width, for a support with every x and y inside the lattice (`pl.full`): each row
-/// is `W` consecutive entries, one 4-lane multiply, conversion and add per node.
-#[allow(clippy::too_many_arguments)]
+/// and widens the spans of its rows. `W`: the kernel width, for a support with every x and
+/// y inside the lattice (`pl.full`): each row is `W` consecutive entries, one 4-lane
+/// multiply, conversion and add per node.
 #[inline(always)]
 fn add_marker<T: Real, const W: usize>(
     pl: &SpreadPlan,
@@ -494,7 +494,6 @@ fn add_marker<T: Real, const W: usize>(
 }
 
 /// [`add_marker`] for any support (coordinates outside the lattice are skipped).
-#[allow(clippy::too_many_arguments)]
 fn add_marker_general<T: Real>(
     pl: &SpreadPlan,
     lz: usize,

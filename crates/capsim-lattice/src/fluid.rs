@@ -171,6 +171,9 @@ pub struct Fluid<T: Real> {
     collision_velocity: Option<[Vec<T>; 3]>,
     /// Where the collision velocity is stored: half-open ranges of x and y.
     velocity_box: [(usize, usize); 2],
+    /// The z-planes `(first, count)` (wrapping) whose collision velocity the current or last
+    /// step stored; `None` before any step since it was enabled or a state was restored.
+    velocity_planes: Option<(usize, usize)>,
     /// The instance's own worker pool; `None` with one thread (nothing is ever spawned).
     pool: Option<Arc<rayon::ThreadPool>>,
     simd: SimdLevel,
@@ -294,6 +297,7 @@ impl<T: Real> Fluid<T> {
             force_field: None,
             collision_velocity: None,
             velocity_box: [(0, geom.nx), (0, geom.ny)],
+            velocity_planes: None,
             pool,
             plane_rows,
             plane_links,
@@ -389,45 +393,64 @@ impl<T: Real> Fluid<T> {
     /// with in the standard IB–LBM step (forces at X^n, spread, collide with them, move the
     /// markers with the same u^n; Krüger et al. 2011). Reading it costs the coupling three
     /// loads per node instead of the 19 populations' moments; writing it costs the sweep
-    /// 3 values per node of those planes. Requires the force field (enabled here if not).
+    /// 3 values per node of those planes and of the box of
+    /// [`Fluid::set_collision_velocity_box`]. Requires the force field (enabled here if not).
     pub fn enable_collision_velocity(&mut self) {
         self.enable_force_field();
-        let n = self.geom.box_nodes() + crate::kernel::LANES;
+        let n = self.geom.box_nodes();
         self.collision_velocity
             .get_or_insert_with(|| [vec![T::ZERO; n], vec![T::ZERO; n], vec![T::ZERO; n]]);
+        self.velocity_planes = None;
     }
 
     /// The velocity of the last step's collision `[ux, uy, uz][n]` (natural index n,
-    /// lattice units), if enabled: valid at the fluid nodes of the planes that step swept
-    /// with the force field (see [`Fluid::enable_collision_velocity`]), stale elsewhere.
+    /// lattice units), if enabled: valid at the fluid nodes of the planes
+    /// [`Fluid::collision_velocity_planes`] inside the box [`Fluid::collision_velocity_box`],
+    /// stale elsewhere.
     pub fn collision_velocity(&self) -> Option<[&[T]; 3]> {
         self.collision_velocity
             .as_ref()
             .map(|v| [&v[0][..], &v[1][..], &v[2][..]])
     }
 
-    /// Store the collision velocity only in the chunks of 8 nodes along x that reach the
-    /// box `[x, y]` (each `(first, count)` of lattice coordinates, as
+    /// Store the collision velocity only in the chunks of [`crate::kernel::LANES`] nodes
+    /// along x that reach the box `[x, y]` (each `(first, count)` of lattice coordinates, as
     /// `capsim_ibm::support_range` gives them; a range that wraps around the box is taken
     /// whole), or at every node (`None`, the default). An immersed boundary sets the box of
     /// its markers' support before each step, so that the sweep writes the velocity of
     /// about the nodes the interpolation reads, not of whole planes.
     pub fn set_collision_velocity_box(&mut self, b: Option<[(usize, usize); 2]>) {
         let sizes = [self.geom.nx, self.geom.ny];
-        self.velocity_box = std::array::from_fn(|a| match b {
-            Some(r) if r[a].0 + r[a].1 <= sizes[a] => (r[a].0, r[a].0 + r[a].1),
-            _ => (0, sizes[a]),
+        self.velocity_box = std::array::from_fn(|a| {
+            let end = b.and_then(|r| r[a].0.checked_add(r[a].1));
+            match (b, end) {
+                (Some(r), Some(end)) if end <= sizes[a] => (r[a].0, end),
+                _ => (0, sizes[a]),
+            }
         });
     }
 
-    /// The half-open x and y ranges where the sweeps store the collision velocity
-    /// ([`Fluid::set_collision_velocity_box`]): nodes outside them hold stale values.
+    /// The x and y ranges where the sweeps store the collision velocity, half-open `(lo, hi)`
+    /// (not the `(first, count)` of [`Fluid::set_collision_velocity_box`]): nodes outside
+    /// them hold stale values.
     pub fn collision_velocity_box(&self) -> [(usize, usize); 2] {
         self.velocity_box
     }
 
+    /// The z-planes `(first, count)` (wrapping around z) whose collision velocity the step in
+    /// progress or the last one stored: every plane after [`Fluid::step`], the held planes
+    /// of [`Fluid::step_overlapped`]. `None` before the first step since the output was
+    /// enabled or a state was restored: then nothing is valid.
+    pub fn collision_velocity_planes(&self) -> Option<(usize, usize)> {
+        self.velocity_planes
+    }
+
     /// Raw pointers to the collision-velocity arrays for a sweep (taken from `&mut self`).
-    fn velocity_out(&mut self) -> Option<[SyncPtr<T>; 3]> {
+    /// `planes` is the span that sweep stores ([`Fluid::collision_velocity_planes`]).
+    fn velocity_out(&mut self, planes: (usize, usize)) -> Option<[SyncPtr<T>; 3]> {
+        if self.collision_velocity.is_some() {
+            self.velocity_planes = Some(planes);
+        }
         self.collision_velocity
             .as_mut()
             .map(|v| v.each_mut().map(|a| SyncPtr(a.as_mut_ptr())))
@@ -452,7 +475,7 @@ impl<T: Real> Fluid<T> {
     pub fn step(&mut self, body_force: [f64; 3]) {
         let t0 = self.timing.is_some().then(std::time::Instant::now);
         // The populations are written through this pointer only (taken from &mut self).
-        let vel = self.velocity_out();
+        let vel = self.velocity_out((0, self.geom.nz));
         let ptr = SyncPtr(self.f.as_mut_ptr());
         let this = &*self;
         let timed = t0.is_some();
@@ -548,7 +571,7 @@ impl<T: Real> Fluid<T> {
         let odd = self.odd;
         let times = pool.install(|| {
             // Phase 1: the held planes, with the force field.
-            let vel = self.velocity_out();
+            let vel = self.velocity_out((held.start, held.len));
             let ptr = SyncPtr(self.f.as_mut_ptr());
             self.sweep_split_part(ptr, vel, body_force, odd, SplitPart::Held);
             let t1 = std::time::Instant::now();
@@ -608,7 +631,7 @@ impl<T: Real> Fluid<T> {
         let nz = self.geom.nz;
         self.split.plan(held, nz, 1);
         let odd = self.odd;
-        let vel = self.velocity_out();
+        let vel = self.velocity_out((held.start, held.len));
         let ptr = SyncPtr(self.f.as_mut_ptr());
         self.sweep_split_part(ptr, vel, body_force, odd, SplitPart::Held);
         let t1 = std::time::Instant::now();
@@ -899,6 +922,7 @@ impl<T: Real> Fluid<T> {
         self.f.copy_from_slice(&state.f);
         self.odd = state.odd;
         self.steps = state.steps;
+        self.velocity_planes = None;
         Ok(())
     }
 
@@ -1729,6 +1753,7 @@ mod tests {
                         without.step_overlapped(body, span, &mut Nothing);
                     }
                 }
+                assert_eq!(with.collision_velocity_planes(), Some((start, len)));
                 let u = with.collision_velocity().unwrap();
                 let mut worst = 0.0f64;
                 for &(n, e) in &expected {

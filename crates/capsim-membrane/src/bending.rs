@@ -207,9 +207,6 @@ pub fn bending_forces_over(
 ) -> Result<f64, MembraneError> {
     reference.check("positions", positions.len())?;
     reference.check("forces", forces.len())?;
-    if kb == 0.0 {
-        return Ok(0.0);
-    }
     let n = reference.hinges.len();
     if let Some(bad) = hinges.clone().find(|&k| k >= n) {
         return Err(MembraneError::LengthMismatch {
@@ -217,6 +214,9 @@ pub fn bending_forces_over(
             expected: n,
             got: bad + 1,
         });
+    }
+    if kb == 0.0 {
+        return Ok(0.0);
     }
     let mut energy = 0.0;
     for k in hinges {

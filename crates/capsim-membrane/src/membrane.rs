@@ -187,8 +187,9 @@ impl Membrane {
     /// [`Membrane::forces`] over the elements of `subset` only: every node that
     /// [`Membrane::elements_touching`] was asked for gets its force bit for bit (the same
     /// contributions in the same order); the other nodes' forces are partial and must not be
-    /// used. The volume penalty's volume is the whole mesh's. Returns the listed elements'
-    /// energies. Allocation-free.
+    /// used. The volume penalty's volume is the whole mesh's. Returns the elastic and bending
+    /// energies of the listed elements and the whole mesh's volume-penalty energy.
+    /// Allocation-free.
     pub fn forces_on(
         &self,
         forces: &mut [Vec3],
