@@ -1,10 +1,7 @@
 //! The coupled-step rows of `capsim bench` alone, for one capsule diameter:
 //! `cargo run --release -p capsim-bench --example coupled -- [diameter] [steps] [rounds] [threads]`.
 fn main() {
-    let a: Vec<f64> = std::env::args()
-        .skip(1)
-        .map(|s| s.parse().expect("numbers"))
-        .collect();
+    let a = capsim_bench::ab::numeric_args();
     let d = a.first().copied().unwrap_or(32.0);
     let steps = a.get(1).copied().unwrap_or(60.0) as usize;
     let rounds = a.get(2).copied().unwrap_or(5.0) as usize;
@@ -22,24 +19,5 @@ fn main() {
     for _ in 0..steps * rounds {
         sim.step().expect("step");
     }
-    let p = sim.phase_times();
-    let n = (p.overlapped_steps + p.held_first_steps).max(1) as f64;
-    let ms = |x: f64| 1e3 * x / n;
-    let s = p.split;
-    println!(
-        "split steps {} (held-first {}): held {:.2}, node evaluation {:.2}, concurrent {:.2} (rest sweep {:.2}, \
-         coupling {:.2}) ms; coupling busy: interpolate+move {:.2}, volume {:.2}, membrane {:.2}, \
-         spread {:.2}",
-        p.overlapped_steps,
-        p.held_first_steps,
-        ms(s.held_s),
-        ms(s.after_held_s),
-        ms(s.concurrent_s),
-        ms(s.rest_s),
-        ms(s.work_s),
-        ms(p.interpolate_move),
-        ms(p.volume),
-        ms(p.membrane),
-        ms(p.spread)
-    );
+    println!("{}", capsim_bench::ab::split_phases(&sim.phase_times()));
 }

@@ -3,14 +3,11 @@
 //! --example marker_velocity -- [diameter] [steps] [rounds] [threads] [u]`. Prints the best
 //! and median ms per step of each, the phases of a split step (per step, over all blocks),
 //! and the r/R and D12 difference after all the blocks.
+use capsim_bench::ab::{alternated_blocks, numeric_args};
 use capsim_capsule::{CapsuleInTube, CapsuleParams, MarkerVelocity};
-use std::time::Instant;
 
 fn main() {
-    let a: Vec<f64> = std::env::args()
-        .skip(1)
-        .map(|s| s.parse().expect("numbers"))
-        .collect();
+    let a = numeric_args();
     let d = a.first().copied().unwrap_or(16.0);
     let steps = a.get(1).copied().unwrap_or(200.0) as usize;
     let rounds = a.get(2).copied().unwrap_or(3.0) as usize;
@@ -31,40 +28,16 @@ fn main() {
         make(MarkerVelocity::PostStream),
         make(MarkerVelocity::Collision),
     ];
-    let mut times = [Vec::new(), Vec::new()];
-    for _ in 0..rounds {
-        for (sim, t) in sims.iter_mut().zip(times.iter_mut()) {
-            let t0 = Instant::now();
-            for _ in 0..steps {
-                sim.step().expect("step");
-            }
-            t.push(1e3 * t0.elapsed().as_secs_f64() / steps as f64);
-        }
-    }
+    let times = alternated_blocks(&mut sims, steps, rounds, |s| s.step().expect("step"));
     for (name, (sim, t)) in ["post-stream", "collision"]
         .iter()
-        .zip(sims.iter().zip(times.iter_mut()))
+        .zip(sims.iter().zip(&times))
     {
-        t.sort_by(|a, b| a.total_cmp(b));
-        let p = sim.phase_times();
-        let n = (p.overlapped_steps + p.held_first_steps).max(1) as f64;
-        let ms = |x: f64| 1e3 * x / n;
-        let s = p.split;
         println!(
-            "{name}: d0 {d}, {threads} thread(s): best {:.3} median {:.3} ms/step; held {:.2}, \
-             node evaluation {:.2}, concurrent {:.2} (rest sweep {:.2}, coupling {:.2}); \
-             interpolate+move {:.2}, volume {:.2}, membrane {:.2}, spread {:.2}",
+            "{name}: d0 {d}, {threads} thread(s): best {:.3} median {:.3} ms/step; {}",
             t[0],
             t[t.len() / 2],
-            ms(s.held_s),
-            ms(s.after_held_s),
-            ms(s.concurrent_s),
-            ms(s.rest_s),
-            ms(s.work_s),
-            ms(p.interpolate_move),
-            ms(p.volume),
-            ms(p.membrane),
-            ms(p.spread)
+            capsim_bench::ab::split_phases(&sim.phase_times())
         );
     }
     let o0 = sims[0].observe().expect("observe");

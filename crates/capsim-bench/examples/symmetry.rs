@@ -2,14 +2,11 @@
 //! blocks: `cargo run --release -p capsim-bench --example symmetry -- [diameter] [steps]
 //! [rounds] [threads] [u]`. Prints the best and median ms per step of each, and the largest
 //! r/R difference after all the blocks.
+use capsim_bench::ab::{alternated_blocks, numeric_args};
 use capsim_capsule::{CapsuleInTube, CapsuleParams, Symmetry};
-use std::time::Instant;
 
 fn main() {
-    let a: Vec<f64> = std::env::args()
-        .skip(1)
-        .map(|s| s.parse().expect("numbers"))
-        .collect();
+    let a = numeric_args();
     let d = a.first().copied().unwrap_or(16.0);
     let steps = a.get(1).copied().unwrap_or(200.0) as usize;
     let rounds = a.get(2).copied().unwrap_or(3.0) as usize;
@@ -29,21 +26,8 @@ fn main() {
         .expect("scene")
     };
     let mut sims = [make(Symmetry::None), make(Symmetry::MirrorY)];
-    let mut times = [Vec::new(), Vec::new()];
-    for _ in 0..rounds {
-        for (sim, t) in sims.iter_mut().zip(times.iter_mut()) {
-            let t0 = Instant::now();
-            for _ in 0..steps {
-                sim.step().expect("step");
-            }
-            t.push(1e3 * t0.elapsed().as_secs_f64() / steps as f64);
-        }
-    }
-    for (name, (sim, t)) in ["whole", "mirror"]
-        .iter()
-        .zip(sims.iter().zip(times.iter_mut()))
-    {
-        t.sort_by(|a, b| a.total_cmp(b));
+    let times = alternated_blocks(&mut sims, steps, rounds, |s| s.step().expect("step"));
+    for (name, (sim, t)) in ["whole", "mirror"].iter().zip(sims.iter().zip(&times)) {
         println!(
             "{name}: d0 {d}, {threads} thread(s), {} fluid nodes: best {:.3} median {:.3} ms/step",
             sim.fluid_nodes(),

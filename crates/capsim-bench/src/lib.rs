@@ -14,6 +14,7 @@
 //! the in-place AA pattern: 2 · 19 · sizeof(T) per fluid-node update.
 #![warn(missing_docs)]
 
+pub mod ab;
 pub mod coupled;
 pub mod lattice;
 pub mod stream;

@@ -148,5 +148,8 @@ fn collision_velocity_runs_with_full_rk4() {
     run(&mut b, 200);
     let (ra, rb) = (a.r_over_r(), b.r_over_r());
     assert!((ra - r0).abs() > 1e-4, "the capsule moved: {r0} -> {ra}");
+    // The modelling difference after 200 steps is ~1e-4 relative in r/R (resolution 12,
+    // examples/marker_velocity: 4.2e-5 on 0.449); a wrong velocity (zeros, a stale field)
+    // moves the capsule by far more than the 1e-3 allowed.
     assert!((ra - rb).abs() < 1e-3 * r0, "{ra} vs {rb}");
 }

@@ -475,6 +475,8 @@ mod tests {
         assert!(geom.fluid[inside] && geom.fluid[outside]);
         let src = CollisionVelocity::new(&fluid).unwrap();
         let u = VelocitySource::velocity(&src, inside);
+        // The velocity set (1e-3) plus half the force (5e-7) and one step's relaxation near
+        // the wall: 1 % of the value; a missing or zeroed store is off by 100 %.
         assert!((u[2] - 1e-3).abs() < 1e-5, "{u:?}");
         assert!(src.check().is_ok());
         // A run that leaves the box along x (4..9 holds x = 6, 7, 8 but not 9).

@@ -5,15 +5,15 @@
 //! one per mesh node); forces are written into a caller-owned buffer; scratch for the volume
 //! correction lives in a [`Workspace`]. Nothing here allocates per call.
 
-use crate::bending::{bending_energy, bending_forces, BendingParams, BendingReference};
+use crate::bending::{bending_energy, bending_forces_over, BendingParams, BendingReference};
 use crate::diagnostics::EquivalentEllipsoid;
-use crate::elastic::{elastic_energy, elastic_forces, ElasticParams, ElasticReference};
+use crate::elastic::{elastic_energy, elastic_forces_over, ElasticParams, ElasticReference};
 use crate::error::MembraneError;
 use crate::geometry::{area, moments, Moments};
 use crate::mesh::Mesh;
 use crate::vec3::Vec3;
 use crate::volume::{
-    correct_volume, volume_penalty_energy, volume_penalty_forces, VolumeCorrection,
+    correct_volume, volume_penalty_energy, volume_penalty_forces_over, VolumeCorrection,
 };
 use serde::{Deserialize, Serialize};
 
@@ -150,23 +150,12 @@ impl Membrane {
         forces: &mut [Vec3],
         positions: &[Vec3],
     ) -> Result<Energies, MembraneError> {
-        self.mesh.check_len("positions", positions.len())?;
-        self.mesh.check_len("forces", forces.len())?;
-        forces.iter_mut().for_each(|f| *f = Vec3::ZERO);
-        let elastic = elastic_forces(forces, positions, &self.elastic, &self.params.elastic)?;
-        let bending = bending_forces(forces, positions, &self.bending, self.kb)?;
-        let volume = volume_penalty_forces(
+        self.forces_over(
             forces,
             positions,
-            &self.mesh.triangles,
-            self.v0,
-            self.params.volume_penalty,
-        );
-        Ok(Energies {
-            elastic,
-            bending,
-            volume,
-        })
+            0..self.mesh.triangles.len(),
+            0..self.bending.hinges.len(),
+        )
     }
 
     /// The elements (triangles and bending hinges) that touch at least one node with
@@ -196,25 +185,35 @@ impl Membrane {
         positions: &[Vec3],
         subset: &ElementSubset,
     ) -> Result<Energies, MembraneError> {
+        self.forces_over(
+            forces,
+            positions,
+            subset.triangles.iter().map(|&t| t as usize),
+            subset.hinges.iter().map(|&h| h as usize),
+        )
+    }
+
+    /// The forces of the triangles `tris` and hinges `hinges` (increasing indices), zeroed
+    /// first: elastic, bending, then the volume penalty (with the whole mesh's volume).
+    fn forces_over(
+        &self,
+        forces: &mut [Vec3],
+        positions: &[Vec3],
+        tris: impl Iterator<Item = usize> + Clone,
+        hinges: impl Iterator<Item = usize> + Clone,
+    ) -> Result<Energies, MembraneError> {
         self.mesh.check_len("positions", positions.len())?;
         self.mesh.check_len("forces", forces.len())?;
         forces.iter_mut().for_each(|f| *f = Vec3::ZERO);
-        let tris = subset.triangles.iter().map(|&t| t as usize);
-        let elastic = crate::elastic::elastic_forces_over(
+        let elastic = elastic_forces_over(
             forces,
             positions,
             &self.elastic,
             &self.params.elastic,
             tris.clone(),
         )?;
-        let bending = crate::bending::bending_forces_over(
-            forces,
-            positions,
-            &self.bending,
-            self.kb,
-            subset.hinges.iter().map(|&h| h as usize),
-        )?;
-        let volume = crate::volume::volume_penalty_forces_over(
+        let bending = bending_forces_over(forces, positions, &self.bending, self.kb, hinges)?;
+        let volume = volume_penalty_forces_over(
             forces,
             positions,
             &self.mesh.triangles,
@@ -285,6 +284,7 @@ impl Membrane {
 mod tests {
     use super::*;
     use crate::bending::BendingMapping;
+    use crate::elastic::elastic_forces;
     use crate::elastic::Law;
 
     fn params(kc: f64) -> MembraneParams {
