@@ -352,6 +352,13 @@ pub fn spread<T: Real>(
     if report.min_fluid_weight == f64::INFINITY {
         report.min_fluid_weight = 0.0;
     }
+    // No marker's support reaches the lattice on a bounded axis (markers thrown out of the
+    // tube by a blow-up): the box is empty, every force is already reported as lost and
+    // there is nothing to write.
+    if sb.frame.is_empty() {
+        scratch.spread_plans = plans;
+        return Ok(report);
+    }
     // Pass 2 (parallel over ranges of z-planes of the box): every marker is listed, in
     // marker order, under each box plane its support reaches; a plane adds the
     // contributions of its list into the task's plane buffer, then its rows into the field.

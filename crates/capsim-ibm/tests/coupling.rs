@@ -479,3 +479,41 @@ fn rk4_linear_follows_rk4_on_a_curved_frozen_field() {
     assert!(euler_gap > 1e-4, "{euler_gap}");
     assert!(linear_gap < 0.01 * euler_gap, "{linear_gap} vs {euler_gap}");
 }
+
+#[test]
+fn markers_thrown_out_of_the_tube_are_lost_force_not_a_panic() {
+    // A blow-up can move every marker beyond the tube's bounded x range within one step
+    // (measured: resolution 12, u = 0.05, markers at x = 40..90 in a box of nx = 33). The
+    // spreading must report their whole force as lost (the capsule's divergence checks then
+    // stop the run with a message), not panic on the empty box; the interpolation reads zero
+    // velocity there.
+    let g = tube16();
+    let a = axis(&g);
+    let nx = g.nx as f64;
+    let pos = capsule(16.0, Vec3::new(nx + 30.0, a[1], 40.0));
+    let forces = random_forces(pos.len(), 5);
+    let total: Vec3 = forces.iter().fold(Vec3::ZERO, |s, &f| s + f);
+    let params = IbmParams::default();
+    for inside_first in [false, true] {
+        let mut s = Scratch::new(&g, pos.len(), params.kernel);
+        let n = g.box_nodes();
+        let mut ff = [vec![0.0f64; n], vec![0.0; n], vec![0.0; n]];
+        if inside_first {
+            // A box built around markers inside the tube first, as in a run.
+            let inner = capsule(16.0, Vec3::new(a[0], a[1], 40.0));
+            let f0 = random_forces(inner.len(), 6);
+            spread(&mut ff, &mut s, &f0, &inner, &g, &params).unwrap();
+            clear_spread(&mut ff, &mut s);
+        }
+        let rep = spread(&mut ff, &mut s, &forces, &pos, &g, &params).unwrap();
+        for k in 0..3 {
+            assert_eq!(rep.lost[k], total[k], "{rep:?}");
+        }
+        assert!(ff.iter().all(|f| f.iter().all(|&v| v == 0.0)));
+        let field = |_: [usize; 3]| [1e-3, 2e-3, 3e-3];
+        let src = FieldVelocity { geom: &g, field };
+        let mut vel = vec![Vec3::ZERO; pos.len()];
+        interpolate(&mut vel, &mut s, &src, &pos, &g, &params).unwrap();
+        assert!(vel.iter().all(|v| *v == Vec3::ZERO), "{:?}", vel[0]);
+    }
+}
