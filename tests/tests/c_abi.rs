@@ -373,6 +373,29 @@ fn symmetry_codes_and_the_mirror_plane_condition() {
 }
 
 #[test]
+fn membrane_stiffer_than_the_lattice_fluid_is_an_error_at_initialization() {
+    // Resolution 12, steady, u = 0.06: τ = 27.5, M = 30 above its limit 12 (it blows up at
+    // step 104 when forced, docs/hard-cases.md). Refused at fmi2ExitInitializationMode with fmi2Error
+    // and a message that names M; u = 0 (automatic) then initializes.
+    let fmu = open();
+    let mut i = fmu.instantiate("stiff", false).unwrap();
+    i.set_integer("resolution", 12).unwrap();
+    i.set_real("amplitude", 0.0).unwrap(); // steady: the Mach limit u (1 + A) ≤ 0.1 holds
+    i.set_real("lattice_velocity", 0.06).unwrap();
+    let err = i.initialize(0.0, None).unwrap_err().to_string();
+    let logs: Vec<String> = i.log_messages().iter().map(|m| m.message.clone()).collect();
+    assert!(
+        logs.iter()
+            .any(|m| m.contains("membrane–lattice stiffness M") && m.contains("30.0")),
+        "{err} / {logs:?}"
+    );
+    i.reset().unwrap();
+    i.set_integer("resolution", 12).unwrap();
+    i.set_real("lattice_velocity", 0.0).unwrap();
+    i.initialize(0.0, None).unwrap();
+}
+
+#[test]
 fn value_references_and_bad_values() {
     let fmu = open();
     let mut i = fmu.instantiate("values", false).unwrap();

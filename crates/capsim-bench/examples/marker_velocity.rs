@@ -13,8 +13,11 @@ fn main() {
     let rounds = a.get(2).copied().unwrap_or(3.0) as usize;
     let threads = a.get(3).copied().unwrap_or(1.0) as usize;
     let u = a.get(4).copied().unwrap_or(0.02);
+    // Timing only: beyond the stability limits too (at d0 = 32, u = 0.02 the collision
+    // velocity's M = 6.7 is above its 3.5, and the run blows up at step 300; both modes do
+    // the same work per step until then).
     let make = |marker_velocity| {
-        CapsuleInTube::<f32>::new(CapsuleParams {
+        CapsuleInTube::<f32>::new_beyond_stability_limits(CapsuleParams {
             resolution: d,
             r0_over_r: 0.45,
             threads,

@@ -650,6 +650,60 @@ fn overlap_enabled() -> bool {
 /// and S = 8.9 (Ca = 0.05). The bound keeps a third below the last stable value.
 pub const STIFFNESS_LIMIT: f64 = 2.0;
 
+/// Largest membrane–lattice stiffness ratio M ([`lattice_stiffness_ratio`]) accepted with the
+/// default marker velocity ([`MarkerVelocity::PostStream`]) at τ ≥ [`LATTICE_STIFFNESS_TAU`];
+/// below that τ the limit is M ≤ 12 · 18.5/τ ([`MarkerVelocity::lattice_stiffness_limit`]).
+/// Measured in session 11 (steady tube, C = 100, r0/R = 0.45, resolutions 12–32, Ca 0.15–1.2,
+/// up to 8000 steps; `examples/stability`, docs/hard-cases.md, "The membrane against the
+/// lattice fluid"): at τ ≥ 18.5 every run with M ≤ 15 was stable and every run with
+/// M ≥ 20.4 blew up (within 26–650 steps, whatever the resolution); at τ = 9.5 and 12.5 runs
+/// with M = 26.7 and 20 were stable. The bound keeps a fifth below the stable values.
+pub const LATTICE_STIFFNESS_LIMIT: f64 = 12.0;
+
+/// The relaxation time from which [`LATTICE_STIFFNESS_LIMIT`] applies unscaled.
+pub const LATTICE_STIFFNESS_TAU: f64 = 18.5;
+
+/// The M limit of [`MarkerVelocity::Collision`], whose velocity is one step older: in the
+/// same runs stable up to M = 3.8 (and the full migrations of docs/accuracy.md at M = 3.3),
+/// blown up from M = 4.3 (after 2630 steps at resolution 32, τ = 19.7) and at M = 6.7 and 7.5
+/// already at τ = 12.5 and 9.5, so no τ scaling.
+pub const LATTICE_STIFFNESS_LIMIT_COLLISION: f64 = 3.5;
+
+/// Membrane–lattice stiffness ratio M = K_s/(ρ c_s² h) = (1 + 2C) Gs/(ρ c_s² h) in lattice
+/// units, with K_s = (1 + 2C) Gs the Skalak membrane's area-dilation modulus, h the mean mesh
+/// edge and ρ c_s² = 1/3 the lattice fluid's elastic modulus on time scales shorter than its
+/// stress relaxation: the lattice Boltzmann fluid relaxes its stress over τ − 1/2 steps, so
+/// faster than that it responds like a Maxwell fluid of modulus ρ c_s² (µ = ρ c_s² (τ − 1/2)).
+/// The explicit coupling's fastest membrane modes are such: when M is large they are not
+/// damped by the fluid and grow. In tube units
+/// M = S (τ − 1/2) = (3/2) (1 + 2C) u² a0 / (Ca Re h): it grows as u², independent of
+/// the confinement (S is [`stiffness_number`]).
+pub fn lattice_stiffness_ratio(
+    skalak_c: f64,
+    capillary: f64,
+    reynolds: f64,
+    u: f64,
+    a0: f64,
+    h: f64,
+) -> f64 {
+    1.5 * (1.0 + 2.0 * skalak_c) * u * u * a0 / (capillary * reynolds * h)
+}
+
+impl MarkerVelocity {
+    /// The largest [`lattice_stiffness_ratio`] accepted with this marker velocity at
+    /// relaxation time `tau`: 12 · max(1, 18.5/τ) for the post-stream velocity (the lattice
+    /// fluid damps the membrane's fast modes within fewer steps at small τ), 3.5 for the
+    /// collision velocity.
+    pub fn lattice_stiffness_limit(self, tau: f64) -> f64 {
+        match self {
+            MarkerVelocity::PostStream => {
+                LATTICE_STIFFNESS_LIMIT * (LATTICE_STIFFNESS_TAU / tau).max(1.0)
+            }
+            MarkerVelocity::Collision => LATTICE_STIFFNESS_LIMIT_COLLISION,
+        }
+    }
+}
+
 /// Largest kinetic lag ωτ = 2π f τ accepted by the automatic choice (≈ 1 % amplitude error of
 /// the pulsation, docs/fluid.md).
 pub const KINETIC_LAG_LIMIT: f64 = 0.05;
@@ -680,8 +734,9 @@ pub struct VelocityChoice {
 }
 
 /// Choose u from Mach (u (1 + A) ≤ 0.1), accuracy (u ≤ 0.02, the default),
-/// kinetic lag (ωτ ≈ 3π f* u²/Re ≤ [`KINETIC_LAG_LIMIT`]) and membrane stiffness
-/// (S ≤ [`STIFFNESS_LIMIT`]).
+/// kinetic lag (ωτ ≈ 3π f* u²/Re ≤ [`KINETIC_LAG_LIMIT`]), membrane stiffness
+/// (S ≤ [`STIFFNESS_LIMIT`]) and the membrane–lattice stiffness ratio
+/// (M ≤ [`MarkerVelocity::lattice_stiffness_limit`]).
 pub fn choose_lattice_velocity(params: &CapsuleParams) -> Result<VelocityChoice, CapsuleError> {
     let a0 = params.resolution / 2.0;
     let radius = a0 / params.confinement;
@@ -703,6 +758,13 @@ pub fn choose_lattice_velocity(params: &CapsuleParams) -> Result<VelocityChoice,
             STIFFNESS_LIMIT
                 / stiffness_number(params.skalak_c, params.capillary, 1.0, a0, radius, h),
         ),
+        (
+            match params.marker_velocity {
+                MarkerVelocity::PostStream => "membrane–lattice stiffness M ≤ 12 max(1, 18.5/τ)",
+                MarkerVelocity::Collision => "membrane–lattice stiffness M ≤ 3.5 (collision)",
+            },
+            lattice_stiffness_bound(params, a0, radius, h),
+        ),
     ];
     if params.amplitude > 0.0 && params.frequency > 0.0 {
         let lag = (KINETIC_LAG_LIMIT * params.reynolds
@@ -720,6 +782,30 @@ pub fn choose_lattice_velocity(params: &CapsuleParams) -> Result<VelocityChoice,
         limited_by,
         limits,
     })
+}
+
+/// The largest u with M(u) ≤ the limit at τ(u) (M grows as u², the limit does not grow with
+/// u): bisection over (0, 1], to 1e-12 relative.
+fn lattice_stiffness_bound(params: &CapsuleParams, a0: f64, radius: f64, h: f64) -> f64 {
+    // ν = 2 u R / Re (capsim-units' tube definition), so τ(u) is linear in u.
+    let tau = |u: f64| capsim_units::tau_from_nu(2.0 * u * radius / params.reynolds);
+    let excess = |u: f64| {
+        lattice_stiffness_ratio(params.skalak_c, params.capillary, params.reynolds, u, a0, h)
+            - params.marker_velocity.lattice_stiffness_limit(tau(u))
+    };
+    let (mut lo, mut hi) = (0.0, 1.0);
+    if excess(hi) <= 0.0 {
+        return hi;
+    }
+    while hi - lo > 1e-12 * hi {
+        let mid = 0.5 * (lo + hi);
+        if excess(mid) <= 0.0 {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    lo
 }
 
 /// Everything that can stop a coupled run, with what happened and what to change.
@@ -749,6 +835,15 @@ pub enum CapsuleError {
         value: f64,
         /// Allowed range.
         allowed: &'static str,
+    },
+    /// A combination of parameters beyond a measured stability limit of the explicit
+    /// coupling (refused before any step).
+    #[error("{what}: {advice}")]
+    StabilityLimit {
+        /// The number, its value and its limit.
+        what: String,
+        /// What to change.
+        advice: &'static str,
     },
     /// A saved state that does not belong to this scene.
     #[error("cannot restore the saved state: {what}")]
@@ -984,6 +1079,8 @@ pub struct CapsuleInTube<T: Real> {
     forcing: PulsatileForcing,
     axis: [f64; 2],
     volume0: f64,
+    /// The membrane–lattice stiffness ratio M of the scene ([`lattice_stiffness_ratio`]).
+    lattice_stiffness: f64,
     area0: f64,
     steps: u64,
     /// (γ̇m t, r/R) after the last step: the migration crossing is interpolated between steps.
@@ -1026,7 +1123,21 @@ pub struct CapsuleState<T: Real> {
 impl<T: Real> CapsuleInTube<T> {
     /// Build the scene: tube, capsule at r0 (sphere, at rest), fluid in steady Poiseuille
     /// flow of the mean force, phase 0.
-    pub fn new(mut params: CapsuleParams) -> Result<Self, CapsuleError> {
+    pub fn new(params: CapsuleParams) -> Result<Self, CapsuleError> {
+        Self::build(params, true)
+    }
+
+    /// [`CapsuleInTube::new`] without the explicit coupling's two stability limits (the
+    /// stiffness number S ≤ [`STIFFNESS_LIMIT`] and the membrane–lattice stiffness ratio
+    /// M ≤ [`MarkerVelocity::lattice_stiffness_limit`]), for the stability studies that
+    /// measure them (`examples/stability`). Every other parameter check stays, and so do the
+    /// run's divergence checks: a run beyond the limits stops with their message when it
+    /// blows up.
+    pub fn new_beyond_stability_limits(params: CapsuleParams) -> Result<Self, CapsuleError> {
+        Self::build(params, false)
+    }
+
+    fn build(mut params: CapsuleParams, stability_limits: bool) -> Result<Self, CapsuleError> {
         if params.lattice_velocity == 0.0 {
             params.lattice_velocity = choose_lattice_velocity(&params)?.lattice_velocity;
         }
@@ -1159,12 +1270,47 @@ impl<T: Real> CapsuleInTube<T> {
             radius,
             h,
         );
-        if stiffness > STIFFNESS_LIMIT {
+        if stability_limits && stiffness > STIFFNESS_LIMIT {
             return Err(CapsuleError::OutOfRange {
                 name: "membrane stiffness number S = (1+2C) u a0/(4 R Ca h)",
                 value: stiffness,
                 allowed: "≤ 2 for the explicit coupling: lower lattice_velocity in proportion \
                           (or set it to 0 for the automatic choice), or raise Ca",
+            });
+        }
+        let ratio = lattice_stiffness_ratio(
+            params.skalak_c,
+            params.capillary,
+            params.reynolds,
+            params.lattice_velocity,
+            a0,
+            h,
+        );
+        let ratio_limit = params.marker_velocity.lattice_stiffness_limit(units.tau);
+        if stability_limits && ratio > ratio_limit {
+            return Err(CapsuleError::StabilityLimit {
+                what: format!(
+                    "membrane–lattice stiffness M = (1+2C) Gs/(ρ c_s² h) = S (τ − 1/2) = \
+                     {ratio:.2} is above its limit {ratio_limit:.2} at τ = {:.2} with \
+                     marker_velocity = {}",
+                    units.tau,
+                    match params.marker_velocity {
+                        MarkerVelocity::PostStream => "post-stream (limit 12 max(1, 18.5/τ))",
+                        MarkerVelocity::Collision => "collision (limit 3.5)",
+                    }
+                ),
+                advice: match params.marker_velocity {
+                    MarkerVelocity::PostStream => {
+                        "the explicit coupling blows up there (measured, docs/hard-cases.md): \
+                         M grows as u², so lower lattice_velocity (0 = the automatic choice), \
+                         or raise Ca"
+                    }
+                    MarkerVelocity::Collision => {
+                        "the collision velocity is a step older and blows up from M = 4.3 \
+                         (docs/hard-cases.md): use the default marker_velocity \"post-stream\", \
+                         or lower lattice_velocity (0 = the automatic choice)"
+                    }
+                },
             });
         }
         let positions =
@@ -1210,6 +1356,7 @@ impl<T: Real> CapsuleInTube<T> {
             forcing,
             axis,
             volume0,
+            lattice_stiffness: ratio,
             area0,
             steps: 0,
             last: (0.0, 0.0),
@@ -1506,7 +1653,22 @@ impl<T: Real> CapsuleInTube<T> {
                     advice: self.near_wall_advice(),
                 });
             }
-            return Err(e.into());
+            // Away from the wall a fluid blow-up in a capsule run is, in every case measured,
+            // the explicit coupling's (docs/hard-cases.md): say so, with the scene's M.
+            return Err(CapsuleError::Diverged {
+                step,
+                gamma_t,
+                what: format!(
+                    "{e} — next to the capsule: the explicit membrane–fluid coupling \
+                     (membrane–lattice stiffness M = {:.1}, accepted up to {:.1})",
+                    self.lattice_stiffness,
+                    self.params
+                        .marker_velocity
+                        .lattice_stiffness_limit(self.units.tau)
+                ),
+                advice: "lower the lattice velocity u: M grows as u² (docs/hard-cases.md); \
+                         or lower the forcing (amplitude)",
+            });
         }
         if out.count > 0 {
             return Err(CapsuleError::Diverged {

@@ -1,7 +1,11 @@
 //! Hard cases of the speed-against-error issue, CI-sized: each runs within its checks or
 //! stops early with a message that names the limit — never a NaN, never a hang.
 
-use capsim_capsule::{CapsuleError, CapsuleInTube, CapsuleParams};
+use capsim_capsule::{
+    choose_lattice_velocity, lattice_stiffness_ratio, stiffness_number, CapsuleError,
+    CapsuleInTube, CapsuleParams, MarkerVelocity, LATTICE_STIFFNESS_LIMIT,
+    LATTICE_STIFFNESS_LIMIT_COLLISION,
+};
 
 fn coarse() -> CapsuleParams {
     CapsuleParams {
@@ -116,4 +120,139 @@ fn strong_viscosity_contrast_lambda_10_runs() {
     drive(&mut sim, 0.3).unwrap();
     let o = sim.observe().unwrap();
     assert!(o.volume_error.abs() < 1e-5, "{o:?}");
+}
+
+/// The steady scene of the stability map (docs/hard-cases.md, "The membrane against the
+/// lattice fluid"): r0/R = 0.45, checks every 10 steps.
+fn map_case(resolution: f64, u: f64, marker_velocity: MarkerVelocity) -> CapsuleParams {
+    CapsuleParams {
+        resolution,
+        lattice_velocity: u,
+        marker_velocity,
+        r0_over_r: 0.45,
+        threads: 1,
+        check_interval: 10,
+        ..Default::default()
+    }
+}
+
+/// M of a scene, from its own units and mesh: S (τ − 1/2).
+fn ratio_of(sim: &CapsuleInTube<f32>) -> f64 {
+    let (p, u) = (sim.params(), sim.units());
+    let m = sim.membrane();
+    let h = m.mesh.edge_stats(&m.mesh.reference).mean;
+    stiffness_number(
+        p.skalak_c,
+        p.capillary,
+        p.lattice_velocity,
+        u.a0,
+        u.radius,
+        h,
+    ) * (u.tau - 0.5)
+}
+
+/// The first error within `steps` steps.
+fn first_stop(sim: &mut CapsuleInTube<f32>, steps: usize) -> Option<CapsuleError> {
+    (0..steps).find_map(|_| sim.step().err())
+}
+
+#[test]
+fn membrane_stiffer_than_the_lattice_fluid_is_refused_and_blows_up_when_forced() {
+    // Resolution 12, u = 0.06: S = 1.11 passes the stiffness-number limit (S ≤ 2), but
+    // τ = 27.5 and M = S (τ − 1/2) = 30 > 12 (the limit at τ ≥ 18.5). Measured: it blows up
+    // at step 104.
+    let p = map_case(12.0, 0.06, MarkerVelocity::PostStream);
+    let e = CapsuleInTube::<f32>::new(p).err().expect("refused");
+    let mut sim = CapsuleInTube::<f32>::new_beyond_stability_limits(p).unwrap();
+    let m = ratio_of(&sim);
+    assert!(
+        matches!(&e, CapsuleError::StabilityLimit { what, .. }
+            if what.contains("membrane–lattice stiffness") && what.contains("30.0")),
+        "{e}"
+    );
+    // The closed form (3/2)(1+2C) u² a0/(Ca Re h) against S (τ − 1/2) from the scene's own
+    // units: the same number to round-off.
+    let (p, u) = (sim.params(), sim.units());
+    let h = sim
+        .membrane()
+        .mesh
+        .edge_stats(&sim.membrane().mesh.reference)
+        .mean;
+    let closed = lattice_stiffness_ratio(p.skalak_c, p.capillary, p.reynolds, 0.06, u.a0, h);
+    assert!((closed - m).abs() < 1e-9 * m, "{closed} against {m}");
+    assert!(m > 25.0 && m < 35.0, "M = {m}");
+    assert_clear(&e);
+    let stop = first_stop(&mut sim, 1000).expect("beyond the limit it blows up");
+    assert!(matches!(stop, CapsuleError::Diverged { .. }), "{stop}");
+    assert_clear(&stop);
+    // Inside the limit (u = 0.035: τ = 16.25, M = 10.2, below the measured stable 15) it runs.
+    let mut sim = CapsuleInTube::<f32>::new(map_case(12.0, 0.035, MarkerVelocity::PostStream))
+        .expect("accepted");
+    assert!(ratio_of(&sim) < LATTICE_STIFFNESS_LIMIT);
+    // At small τ the limit is higher, as measured: Ca = 0.3 at u = 0.02 (τ = 9.5, M = 13.3,
+    // stable for 6000 steps) is accepted.
+    let stiff = CapsuleParams {
+        capillary: 0.3,
+        ..map_case(12.0, 0.02, MarkerVelocity::PostStream)
+    };
+    let s2 = CapsuleInTube::<f32>::new(stiff).expect("accepted at small τ");
+    assert!(
+        ratio_of(&s2) > LATTICE_STIFFNESS_LIMIT,
+        "M = {}",
+        ratio_of(&s2)
+    );
+    if let Some(e) = first_stop(&mut sim, 1000) {
+        panic!("M = {:.1} must run: {e}", ratio_of(&sim));
+    }
+}
+
+#[test]
+fn the_collision_velocity_has_its_own_lower_stiffness_limit() {
+    // Resolution 16, u = 0.04: M = 13.3, above the collision velocity's 3.5 (measured: it
+    // blows up at step 80), just above the default velocity's 12 too.
+    let p = map_case(16.0, 0.04, MarkerVelocity::Collision);
+    let e = CapsuleInTube::<f32>::new(p).err().expect("refused");
+    assert!(matches!(&e, CapsuleError::StabilityLimit { .. }), "{e}");
+    assert!(e.to_string().contains("collision"), "{e}");
+    assert_clear(&e);
+    let mut sim = CapsuleInTube::<f32>::new_beyond_stability_limits(p).unwrap();
+    let stop = first_stop(&mut sim, 1000).expect("beyond the limit it blows up");
+    // The fluid blows up first here; the stop says that the coupling did it, and names M.
+    assert!(matches!(stop, CapsuleError::Diverged { .. }), "{stop}");
+    assert!(
+        stop.to_string().contains("membrane–lattice stiffness M"),
+        "{stop}"
+    );
+    assert_clear(&stop);
+    // Resolution 12, u = 0.02, the accuracy study's collision runs: M = 3.34 is accepted.
+    let sim = CapsuleInTube::<f32>::new(map_case(12.0, 0.02, MarkerVelocity::Collision))
+        .expect("accepted");
+    let m = ratio_of(&sim);
+    assert!(m > 3.0 && m < LATTICE_STIFFNESS_LIMIT_COLLISION, "M = {m}");
+    // The automatic choice at the paper's resolution: M binds for the collision velocity
+    // (u = 0.0145, M = 3.5 to round-off) but not for the default one (u = 0.02, M = 6.7).
+    let auto = |mv| {
+        choose_lattice_velocity(&CapsuleParams {
+            resolution: 32.0,
+            lattice_velocity: 0.0,
+            marker_velocity: mv,
+            ..Default::default()
+        })
+        .unwrap()
+    };
+    let c = auto(MarkerVelocity::Collision);
+    assert!(c.limited_by.starts_with("membrane–lattice"), "{c:?}");
+    let sim = CapsuleInTube::<f32>::new(map_case(
+        32.0,
+        c.lattice_velocity,
+        MarkerVelocity::Collision,
+    ))
+    .unwrap();
+    let m = ratio_of(&sim);
+    assert!(
+        (m - LATTICE_STIFFNESS_LIMIT_COLLISION).abs() < 1e-9,
+        "M = {m}"
+    );
+    let d = auto(MarkerVelocity::PostStream);
+    assert_eq!(d.lattice_velocity, 0.02, "{d:?}");
 }
