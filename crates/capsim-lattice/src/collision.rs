@@ -102,36 +102,20 @@ pub fn collide_chunk_velocity<T: Real, const W: usize>(
     let (w0, w1, w2) = (c(1.0 / 3.0), c(1.0 / 18.0), c(1.0 / 36.0));
     let (half, three, nine_half, three_half, nine) = (c(0.5), c(3.0), c(4.5), c(1.5), c(9.0));
     for l in 0..W {
+        // Sums and differences of the nine pairs (i, i + 1) of opposite directions: the
+        // moments and the pair updates below share them. The density is summed as a tree
+        // (a short dependency chain; every lane is independent).
+        let sum: [T; 9] = std::array::from_fn(|k| g[2 * k + 1][l] + g[2 * k + 2][l]);
+        let dif: [T; 9] = std::array::from_fn(|k| g[2 * k + 1][l] - g[2 * k + 2][l]);
         let drho = g[0][l]
-            + g[1][l]
-            + g[2][l]
-            + g[3][l]
-            + g[4][l]
-            + g[5][l]
-            + g[6][l]
-            + g[7][l]
-            + g[8][l]
-            + g[9][l]
-            + g[10][l]
-            + g[11][l]
-            + g[12][l]
-            + g[13][l]
-            + g[14][l]
-            + g[15][l]
-            + g[16][l]
-            + g[17][l]
-            + g[18][l];
-        let jx = (g[1][l] - g[2][l])
-            + (g[7][l] - g[8][l])
-            + (g[9][l] - g[10][l])
-            + (g[11][l] - g[12][l])
-            + (g[13][l] - g[14][l]);
-        let jy = (g[3][l] - g[4][l]) + (g[7][l] - g[8][l]) - (g[9][l] - g[10][l])
-            + (g[15][l] - g[16][l])
-            + (g[17][l] - g[18][l]);
-        let jz = (g[5][l] - g[6][l]) + (g[11][l] - g[12][l]) - (g[13][l] - g[14][l])
-            + (g[15][l] - g[16][l])
-            - (g[17][l] - g[18][l]);
+            + (((sum[0] + sum[1]) + (sum[2] + sum[3]))
+                + ((sum[4] + sum[5]) + (sum[6] + sum[7]))
+                + sum[8]);
+        // c of the pairs: 1 (±x), 3 (±y), 5 (±z), 7 (x+y), 9 (x−y), 11 (x+z), 13 (x−z),
+        // 15 (y+z), 17 (y−z).
+        let jx = (dif[0] + dif[3]) + (dif[4] + dif[5]) + dif[6];
+        let jy = (dif[1] + dif[3]) - (dif[4] - dif[7]) + dif[8];
+        let jz = (dif[2] + dif[5]) - (dif[6] - dif[7]) - dif[8];
         let (fx, fy, fz) = (force[0][l], force[1][l], force[2][l]);
         let rho = T::ONE + drho;
         let inv_rho = T::ONE / rho;
@@ -147,41 +131,45 @@ pub fn collide_chunk_velocity<T: Real, const W: usize>(
         let omm = wm[l];
         let sp_fac = T::ONE - half * omp;
         let sm_fac = T::ONE - half * omm;
-        // Common parts of the symmetric equilibrium and source.
+        // The textbook pair update (reference test below), with c·u = cu, c·F = cf,
+        //   e± = w (base + 9/2 ρ cu²) / 3 w ρ cu,  s± = w (9 cu cf − 3 u·F) / 3 w cf,
+        //   Δ+ = (1 − ω+/2) s+ − ω+ (g+ − e+),  Δ− = (1 − ω−/2) s− − ω− (g− − e−),
+        // is regrouped so that the terms without cu, cf or g are computed once per node:
+        //   Δ+ = w k0 + cu (w q cu + 9 w (1 − ω+/2) cf) − ω+/2 (g_i + g_j),
+        //   Δ− = 3 w (1 − ω−/2) cf + w t cu − ω−/2 (g_i − g_j),
+        // with k0 = ω+ base − 3 (1 − ω+/2) u·F, q = 9/2 ω+ ρ, t = 3 ω− ρ: the same
+        // algebra in 18 operations per pair instead of 32 (round-off differs at the last bit).
         let base = drho - three_half * rho * usq;
-        // Rest population.
-        {
-            let e0 = w0 * base;
-            let s0 = -(three * w0) * uf;
-            g[0][l] = g[0][l] - omp * (g[0][l] - e0) + sp_fac * s0;
-        }
+        let k0 = omp * base - three * sp_fac * uf;
+        let q = nine_half * omp * rho;
+        let t = three * omm * rho;
+        let (hp, hm) = (half * omp, half * omm);
+        let (rs, ss) = (nine * sp_fac, three * sm_fac);
+        // Per weight class: [w k0, w q, 9 w (1 − ω+/2), 3 w (1 − ω−/2), w t].
+        let class = |w: T| [w * k0, w * q, w * rs, w * ss, w * t];
+        let (c1, c2) = (class(w1), class(w2));
+        // Rest population: g0 − ω+ (g0 − w0 base) + (1 − ω+/2)(−3 w0 u·F).
+        g[0][l] = g[0][l] - omp * g[0][l] + w0 * k0;
         macro_rules! pair {
-            ($i:expr, $j:expr, $w:expr, $cu:expr, $cf:expr) => {{
+            ($k:expr, $c:expr, $cu:expr, $cf:expr) => {{
+                let [pw, qw, rw, sw, tw] = $c;
                 let cu = $cu;
                 let cf = $cf;
-                let ep = $w * (base + nine_half * rho * cu * cu);
-                let em = $w * three * rho * cu;
-                let sp = $w * (nine * cu * cf - three * uf);
-                let sm = $w * three * cf;
-                let gi = g[$i][l];
-                let gj = g[$j][l];
-                let gp = half * (gi + gj);
-                let gm = half * (gi - gj);
-                let dp = sp_fac * sp - omp * (gp - ep);
-                let dm = sm_fac * sm - omm * (gm - em);
-                g[$i][l] = gi + dp + dm;
-                g[$j][l] = gj + dp - dm;
+                let dp = pw + cu * (qw * cu + rw * cf) - hp * sum[$k];
+                let dm = sw * cf + tw * cu - hm * dif[$k];
+                g[2 * $k + 1][l] += dp + dm;
+                g[2 * $k + 2][l] += dp - dm;
             }};
         }
-        pair!(1, 2, w1, ux, fx);
-        pair!(3, 4, w1, uy, fy);
-        pair!(5, 6, w1, uz, fz);
-        pair!(7, 8, w2, ux + uy, fx + fy);
-        pair!(9, 10, w2, ux - uy, fx - fy);
-        pair!(11, 12, w2, ux + uz, fx + fz);
-        pair!(13, 14, w2, ux - uz, fx - fz);
-        pair!(15, 16, w2, uy + uz, fy + fz);
-        pair!(17, 18, w2, uy - uz, fy - fz);
+        pair!(0, c1, ux, fx);
+        pair!(1, c1, uy, fy);
+        pair!(2, c1, uz, fz);
+        pair!(3, c2, ux + uy, fx + fy);
+        pair!(4, c2, ux - uy, fx - fy);
+        pair!(5, c2, ux + uz, fx + fz);
+        pair!(6, c2, ux - uz, fx - fz);
+        pair!(7, c2, uy + uz, fy + fz);
+        pair!(8, c2, uy - uz, fy - fz);
     }
     u_out
 }
