@@ -146,3 +146,85 @@ fn runs_impl<T: Real>(src: &FluidVelocity<'_, T>, runs: &[NodeRun], out: &mut [[
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use capsim_lattice::{Fluid, FluidConfig, Geometry};
+
+    /// Every node of many runs (lengths 1 to 19, one batch), after odd and even steps (the
+    /// two layouts of the AA pattern), with and without a force field: the velocity of
+    /// `Fluid::density_velocity`, bit for bit.
+    #[test]
+    fn runs_are_the_node_velocities_bit_for_bit() {
+        let geom = Geometry::tube(12.0, [0.31, 0.27], 10).unwrap();
+        for with_field in [false, true] {
+            let mut fluid = Fluid::<f32>::new(geom.clone(), FluidConfig::default()).unwrap();
+            fluid.set_equilibrium(|x, y, z| {
+                let (x, y, z) = (x as f64, y as f64, z as f64);
+                [
+                    1e-3 * (0.3 * y).sin(),
+                    -2e-3 * (0.2 * z).cos(),
+                    1e-2 * (1.0 + 0.1 * x),
+                ]
+            });
+            if with_field {
+                fluid.enable_force_field();
+                let ff = fluid.force_field_mut().unwrap();
+                for (a, f) in ff.iter_mut().enumerate() {
+                    for (n, v) in f.iter_mut().enumerate() {
+                        *v = 1e-6 * ((n * (a + 3)) % 17) as f32;
+                    }
+                }
+            }
+            let uniform = [0.0, 0.0, 1e-5];
+            for step in 0..2 {
+                fluid.step(uniform);
+                let src = FluidVelocity {
+                    fluid: &fluid,
+                    uniform_force: uniform,
+                };
+                // Runs of fluid nodes along x in every row of a few planes.
+                let mut runs = Vec::new();
+                let mut at = 0;
+                for z in [0, 4, 9] {
+                    for y in 0..geom.ny {
+                        let row: Vec<usize> = (0..geom.nx)
+                            .filter(|&x| geom.fluid[geom.index(x, y, z)])
+                            .collect();
+                        let Some(&x0) = row.first() else { continue };
+                        let len = (row.len() % 19 + 1).min(row.len());
+                        runs.push(NodeRun {
+                            node: geom.index(x0, y, z),
+                            coords: [x0, y, z],
+                            len,
+                            at,
+                        });
+                        at += len;
+                    }
+                }
+                assert!(runs.len() > 40 && runs.len() <= RUN_BATCH, "{}", runs.len());
+                let mut out = vec![[f64::NAN; 4]; at];
+                velocity_runs(&src, &runs, &mut out);
+                for r in &runs {
+                    for k in 0..r.len {
+                        let n = r.node + k;
+                        let force = match fluid.force_field() {
+                            None => uniform,
+                            Some(ff) => std::array::from_fn(|a| uniform[a] + ff[a][n] as f64),
+                        };
+                        let want = fluid.density_velocity(n, force).1;
+                        let got = out[r.at + k];
+                        for a in 0..3 {
+                            assert_eq!(
+                                got[a].to_bits(),
+                                want[a].to_bits(),
+                                "step {step}, field {with_field}, node {n}, component {a}"
+                            );
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
