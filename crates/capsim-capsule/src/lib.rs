@@ -652,21 +652,25 @@ pub const STIFFNESS_LIMIT: f64 = 2.0;
 
 /// Largest membrane–lattice stiffness ratio M ([`lattice_stiffness_ratio`]) accepted with the
 /// default marker velocity ([`MarkerVelocity::PostStream`]) at τ ≥ [`LATTICE_STIFFNESS_TAU`];
-/// below that τ the limit is M ≤ 12 · 18.5/τ ([`MarkerVelocity::lattice_stiffness_limit`]).
-/// Measured in session 11 (steady tube, C = 100, r0/R = 0.45, resolutions 12–32, Ca 0.15–1.2,
-/// up to 8000 steps; `examples/stability`, docs/hard-cases.md, "The membrane against the
-/// lattice fluid"): at τ ≥ 18.5 every run with M ≤ 15 was stable and every run with
-/// M ≥ 20.4 blew up (within 26–650 steps, whatever the resolution); at τ = 9.5 and 12.5 runs
-/// with M = 26.7 and 20 were stable. The bound keeps a fifth below the stable values.
-pub const LATTICE_STIFFNESS_LIMIT: f64 = 12.0;
+/// below that τ the limit is M ≤ 15 · 18.5/τ ([`MarkerVelocity::lattice_stiffness_limit`]).
+/// Measured in session 11 in steady flow (C = 100, r0/R = 0.45, resolutions 12–32,
+/// Ca 0.15–1.2, up to 8000 steps; `examples/stability`, docs/hard-cases.md, "The membrane
+/// against the lattice fluid"): at τ ≥ 18.5 every run with M ≤ 15 was stable and every run
+/// with M ≥ 20.4 blew up (within 26–654 steps, whatever the resolution); at τ = 9.5 and 12.5
+/// runs with M = 26.7 and 20 were stable. The bound is the largest stable M, a quarter below
+/// the first blow-up; it lets the default u = 0.02 run at every resolution (M = 13.3 from
+/// resolution 38, where the mesh is refined once more). A pulsation is not in it: at A = 1
+/// the forcing peak blows up runs from M (1 + A) ≈ 15 (docs/hard-cases.md).
+pub const LATTICE_STIFFNESS_LIMIT: f64 = 15.0;
 
 /// The relaxation time from which [`LATTICE_STIFFNESS_LIMIT`] applies unscaled.
 pub const LATTICE_STIFFNESS_TAU: f64 = 18.5;
 
 /// The M limit of [`MarkerVelocity::Collision`], whose velocity is one step older: in the
-/// same runs stable up to M = 3.8 (and the full migrations of docs/accuracy.md at M = 3.3),
-/// blown up from M = 4.3 (after 2630 steps at resolution 32, τ = 19.7) and at M = 6.7 and 7.5
-/// already at τ = 12.5 and 9.5, so no τ scaling.
+/// same runs every one with M ≤ 3.8 was stable (and the full migrations of docs/accuracy.md
+/// at M = 3.3); above that the results are mixed: blow-ups from M = 4.3 (after 2630 steps
+/// at resolution 32, τ = 19.7) and at M = 6.7 and 7.5 already at τ = 12.5 and 9.5, stable
+/// runs at 5.2 and 7.5 for the steps shown. No τ scaling.
 pub const LATTICE_STIFFNESS_LIMIT_COLLISION: f64 = 3.5;
 
 /// Membrane–lattice stiffness ratio M = K_s/(ρ c_s² h) = (1 + 2C) Gs/(ρ c_s² h) in lattice
@@ -691,7 +695,7 @@ pub fn lattice_stiffness_ratio(
 
 impl MarkerVelocity {
     /// The largest [`lattice_stiffness_ratio`] accepted with this marker velocity at
-    /// relaxation time `tau`: 12 · max(1, 18.5/τ) for the post-stream velocity (the lattice
+    /// relaxation time `tau`: 15 · max(1, 18.5/τ) for the post-stream velocity (the lattice
     /// fluid damps the membrane's fast modes within fewer steps at small τ), 3.5 for the
     /// collision velocity.
     pub fn lattice_stiffness_limit(self, tau: f64) -> f64 {
@@ -760,7 +764,7 @@ pub fn choose_lattice_velocity(params: &CapsuleParams) -> Result<VelocityChoice,
         ),
         (
             match params.marker_velocity {
-                MarkerVelocity::PostStream => "membrane–lattice stiffness M ≤ 12 max(1, 18.5/τ)",
+                MarkerVelocity::PostStream => "membrane–lattice stiffness M ≤ 15 max(1, 18.5/τ)",
                 MarkerVelocity::Collision => "membrane–lattice stiffness M ≤ 3.5 (collision)",
             },
             lattice_stiffness_bound(params, a0, radius, h),
@@ -797,7 +801,11 @@ fn lattice_stiffness_bound(params: &CapsuleParams, a0: f64, radius: f64, h: f64)
     if excess(hi) <= 0.0 {
         return hi;
     }
-    while hi - lo > 1e-12 * hi {
+    // 1e-12 relative after about 40 halvings; the cap only guards degenerate inputs.
+    for _ in 0..200 {
+        if hi - lo <= 1e-12 * hi {
+            break;
+        }
         let mid = 0.5 * (lo + hi);
         if excess(mid) <= 0.0 {
             lo = mid;
@@ -1132,7 +1140,8 @@ impl<T: Real> CapsuleInTube<T> {
     /// M ≤ [`MarkerVelocity::lattice_stiffness_limit`]), for the stability studies that
     /// measure them (`examples/stability`). Every other parameter check stays, and so do the
     /// run's divergence checks: a run beyond the limits stops with their message when it
-    /// blows up.
+    /// blows up. A state saved from such a run restores only into an instance made here
+    /// ([`CapsuleInTube::restore_state`]), not through [`CapsuleInTube::from_state`].
     pub fn new_beyond_stability_limits(params: CapsuleParams) -> Result<Self, CapsuleError> {
         Self::build(params, false)
     }
@@ -1295,15 +1304,15 @@ impl<T: Real> CapsuleInTube<T> {
                      marker_velocity = {}",
                     units.tau,
                     match params.marker_velocity {
-                        MarkerVelocity::PostStream => "post-stream (limit 12 max(1, 18.5/τ))",
+                        MarkerVelocity::PostStream => "post-stream (limit 15 max(1, 18.5/τ))",
                         MarkerVelocity::Collision => "collision (limit 3.5)",
                     }
                 ),
                 advice: match params.marker_velocity {
                     MarkerVelocity::PostStream => {
-                        "the explicit coupling blows up there (measured, docs/hard-cases.md): \
-                         M grows as u², so lower lattice_velocity (0 = the automatic choice), \
-                         or raise Ca"
+                        "the largest M measured stable at τ ≥ 18.5 is 15, and every run from \
+                         20.4 blew up (docs/hard-cases.md): M grows as u², so lower \
+                         lattice_velocity (0 = the automatic choice), or raise Ca"
                     }
                     MarkerVelocity::Collision => {
                         "the collision velocity is a step older and blows up from M = 4.3 \
@@ -1653,21 +1662,21 @@ impl<T: Real> CapsuleInTube<T> {
                     advice: self.near_wall_advice(),
                 });
             }
-            // Away from the wall a fluid blow-up in a capsule run is, in every case measured,
-            // the explicit coupling's (docs/hard-cases.md): say so, with the scene's M.
-            return Err(CapsuleError::Diverged {
-                step,
-                gamma_t,
-                what: format!(
-                    "{e} — next to the capsule: the explicit membrane–fluid coupling \
-                     (membrane–lattice stiffness M = {:.1}, accepted up to {:.1})",
-                    self.lattice_stiffness,
-                    self.params
-                        .marker_velocity
-                        .lattice_stiffness_limit(self.units.tau)
-                ),
-                advice: "lower the lattice velocity u: M grows as u² (docs/hard-cases.md); \
-                         or lower the forcing (amplitude)",
+            // Away from the wall, every fluid blow-up of a capsule run measured so far was the
+            // explicit coupling's (docs/hard-cases.md): say so, with the scene's M.
+            return Err(match e {
+                FluidError::Diverged { what, .. } => CapsuleError::Diverged {
+                    step,
+                    gamma_t,
+                    what: format!(
+                        "fluid: {what}, with the membrane away from the wall: most likely the \
+                         explicit membrane–fluid coupling ({})",
+                        self.stiffness_note()
+                    ),
+                    advice: "lower the lattice velocity u (M grows as u², the Mach number as \
+                             u; docs/hard-cases.md), or lower the forcing (amplitude)",
+                },
+                other => other.into(),
             });
         }
         if out.count > 0 {
@@ -1692,6 +1701,24 @@ impl<T: Real> CapsuleInTube<T> {
             });
         }
         Ok(())
+    }
+
+    /// The scene's membrane–lattice stiffness ratio against its limit, for the messages of a
+    /// blow-up.
+    fn stiffness_note(&self) -> String {
+        format!(
+            "membrane–lattice stiffness M = {:.1}, accepted up to {:.1} at τ = {:.1}{}",
+            self.lattice_stiffness,
+            self.params
+                .marker_velocity
+                .lattice_stiffness_limit(self.units.tau),
+            self.units.tau,
+            if self.params.amplitude > 0.0 {
+                "; the limit is for steady flow, and a pulsation blows up from M (1 + A) ≈ 15"
+            } else {
+                ""
+            }
+        )
     }
 
     /// Every step: no membrane node may move faster than the lattice divergence speed (a
@@ -1719,7 +1746,8 @@ impl<T: Real> CapsuleInTube<T> {
             gamma_t: self.gamma_t(),
             what: format!(
                 "a membrane node moved {worst:.3} Δx in one step (limit {limit}): the explicit \
-                 membrane–fluid coupling blew up"
+                 membrane–fluid coupling blew up ({})",
+                self.stiffness_note()
             ),
             advice: if self.params.wall == WallRule::Halfway {
                 "lower the lattice velocity u (smaller steps), raise the resolution, or lower \

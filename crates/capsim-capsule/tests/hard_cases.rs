@@ -159,8 +159,8 @@ fn first_stop(sim: &mut CapsuleInTube<f32>, steps: usize) -> Option<CapsuleError
 #[test]
 fn membrane_stiffer_than_the_lattice_fluid_is_refused_and_blows_up_when_forced() {
     // Resolution 12, u = 0.06: S = 1.11 passes the stiffness-number limit (S ≤ 2), but
-    // τ = 27.5 and M = S (τ − 1/2) = 30 > 12 (the limit at τ ≥ 18.5). Measured: it blows up
-    // at step 104.
+    // τ = 27.5 and M = S (τ − 1/2) = 30 > 15 (the limit at τ ≥ 18.5). Measured: it blows up
+    // at step 104 (docs/hard-cases.md).
     let p = map_case(12.0, 0.06, MarkerVelocity::PostStream);
     let e = CapsuleInTube::<f32>::new(p).err().expect("refused");
     let mut sim = CapsuleInTube::<f32>::new_beyond_stability_limits(p).unwrap();
@@ -185,15 +185,15 @@ fn membrane_stiffer_than_the_lattice_fluid_is_refused_and_blows_up_when_forced()
     let stop = first_stop(&mut sim, 1000).expect("beyond the limit it blows up");
     assert!(matches!(stop, CapsuleError::Diverged { .. }), "{stop}");
     assert_clear(&stop);
-    // Inside the limit (u = 0.035: τ = 16.25, M = 10.2, below the measured stable 15) it runs.
+    // Inside the limit (u = 0.035: τ = 16.25, M = 10.2; stable in the map up to 15) it runs.
     let mut sim = CapsuleInTube::<f32>::new(map_case(12.0, 0.035, MarkerVelocity::PostStream))
         .expect("accepted");
     assert!(ratio_of(&sim) < LATTICE_STIFFNESS_LIMIT);
-    // At small τ the limit is higher, as measured: Ca = 0.3 at u = 0.02 (τ = 9.5, M = 13.3,
-    // stable for 6000 steps) is accepted.
+    // At small τ the limit is higher, as measured: Ca = 0.2 at resolution 16, u = 0.02
+    // (τ = 12.5, M = 20.0, stable for 5000 steps) is accepted.
     let stiff = CapsuleParams {
-        capillary: 0.3,
-        ..map_case(12.0, 0.02, MarkerVelocity::PostStream)
+        capillary: 0.2,
+        ..map_case(16.0, 0.02, MarkerVelocity::PostStream)
     };
     let s2 = CapsuleInTube::<f32>::new(stiff).expect("accepted at small τ");
     assert!(
@@ -208,9 +208,11 @@ fn membrane_stiffer_than_the_lattice_fluid_is_refused_and_blows_up_when_forced()
 
 #[test]
 fn the_collision_velocity_has_its_own_lower_stiffness_limit() {
-    // Resolution 16, u = 0.04: M = 13.3, above the collision velocity's 3.5 (measured: it
-    // blows up at step 80), just above the default velocity's 12 too.
-    let p = map_case(16.0, 0.04, MarkerVelocity::Collision);
+    // Resolution 16, u = 0.03: M = 7.5 at τ = 18.5, inside the default velocity's limit
+    // (15) and above the collision velocity's 3.5. Measured: the collision velocity blows up
+    // at step 339 (docs/hard-cases.md), the default runs.
+    let p = map_case(16.0, 0.03, MarkerVelocity::Collision);
+    assert!(CapsuleInTube::<f32>::new(map_case(16.0, 0.03, MarkerVelocity::PostStream)).is_ok());
     let e = CapsuleInTube::<f32>::new(p).err().expect("refused");
     assert!(matches!(&e, CapsuleError::StabilityLimit { .. }), "{e}");
     assert!(e.to_string().contains("collision"), "{e}");
