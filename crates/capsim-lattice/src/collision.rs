@@ -83,19 +83,22 @@ pub fn collide_chunk<T: Real, const W: usize>(
     wp: &[T; W],
     wm: &[T; W],
 ) {
-    collide_chunk_velocity(g, force, wp, wm);
+    collide_chunk_velocity(g, force, wp, wm, false);
 }
 
 /// [`collide_chunk`], returning the velocity of the collision, u = (j + F/2)/ρ per lane
 /// (`[ux, uy, uz][lane]`, lattice units): the fluid velocity at the time of the
 /// populations on entry, with the force acting then (Guo's forcing). The same arithmetic:
-/// the populations on exit are those of [`collide_chunk`] bit for bit.
+/// the populations on exit are those of [`collide_chunk`] bit for bit. With `axial` (a
+/// constant at every call site, so the branches fold away) the force must be (0, 0, Fz) and
+/// its x and y terms are left out: the same values up to the sign of an exact zero.
 #[inline(always)]
 pub fn collide_chunk_velocity<T: Real, const W: usize>(
     g: &mut [[T; W]; Q],
     force: &[[T; W]; 3],
     wp: &[T; W],
     wm: &[T; W],
+    axial: bool,
 ) -> [[T; W]; 3] {
     let mut u_out = [[T::ZERO; W]; 3];
     let c = |x: f64| T::from_f64(x);
@@ -119,14 +122,21 @@ pub fn collide_chunk_velocity<T: Real, const W: usize>(
         let (fx, fy, fz) = (force[0][l], force[1][l], force[2][l]);
         let rho = T::ONE + drho;
         let inv_rho = T::ONE / rho;
-        let ux = (jx + half * fx) * inv_rho;
-        let uy = (jy + half * fy) * inv_rho;
+        let (ux, uy) = if axial {
+            (jx * inv_rho, jy * inv_rho)
+        } else {
+            ((jx + half * fx) * inv_rho, (jy + half * fy) * inv_rho)
+        };
         let uz = (jz + half * fz) * inv_rho;
         u_out[0][l] = ux;
         u_out[1][l] = uy;
         u_out[2][l] = uz;
         let usq = ux * ux + uy * uy + uz * uz;
-        let uf = ux * fx + uy * fy + uz * fz;
+        let uf = if axial {
+            uz * fz
+        } else {
+            ux * fx + uy * fy + uz * fz
+        };
         let omp = wp[l];
         let omm = wm[l];
         let sp_fac = T::ONE - half * omp;
@@ -160,16 +170,37 @@ pub fn collide_chunk_velocity<T: Real, const W: usize>(
                 g[2 * $k + 1][l] += dp + dm;
                 g[2 * $k + 2][l] += dp - dm;
             }};
+            // c·F = 0 (a pair normal to an axial force).
+            ($k:expr, $c:expr, $cu:expr) => {{
+                let [pw, qw, _, _, tw] = $c;
+                let cu = $cu;
+                let dp = pw + cu * (qw * cu) - hp * sum[$k];
+                let dm = tw * cu - hm * dif[$k];
+                g[2 * $k + 1][l] += dp + dm;
+                g[2 * $k + 2][l] += dp - dm;
+            }};
         }
-        pair!(0, c1, ux, fx);
-        pair!(1, c1, uy, fy);
-        pair!(2, c1, uz, fz);
-        pair!(3, c2, ux + uy, fx + fy);
-        pair!(4, c2, ux - uy, fx - fy);
-        pair!(5, c2, ux + uz, fx + fz);
-        pair!(6, c2, ux - uz, fx - fz);
-        pair!(7, c2, uy + uz, fy + fz);
-        pair!(8, c2, uy - uz, fy - fz);
+        if axial {
+            pair!(0, c1, ux);
+            pair!(1, c1, uy);
+            pair!(2, c1, uz, fz);
+            pair!(3, c2, ux + uy);
+            pair!(4, c2, ux - uy);
+            pair!(5, c2, ux + uz, fz);
+            pair!(6, c2, ux - uz, -fz);
+            pair!(7, c2, uy + uz, fz);
+            pair!(8, c2, uy - uz, -fz);
+        } else {
+            pair!(0, c1, ux, fx);
+            pair!(1, c1, uy, fy);
+            pair!(2, c1, uz, fz);
+            pair!(3, c2, ux + uy, fx + fy);
+            pair!(4, c2, ux - uy, fx - fy);
+            pair!(5, c2, ux + uz, fx + fz);
+            pair!(6, c2, ux - uz, fx - fz);
+            pair!(7, c2, uy + uz, fy + fz);
+            pair!(8, c2, uy - uz, fy - fz);
+        }
     }
     u_out
 }
@@ -263,6 +294,37 @@ mod tests {
                 assert!((g[i][l] - refs[l][i]).abs() < 1e-16, "lane {l} dir {i}");
             }
         }
+    }
+
+    #[test]
+    fn axial_variant_gives_the_general_values() {
+        // F = (0, 0, Fz): the axial collision leaves out the x and y force terms, which are
+        // exact zeros; the values are the general ones (== also equates +0 and −0, the only
+        // possible difference), in f64 and f32.
+        let mut seed = 99u64;
+        let mut rnd = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 1e-2
+        };
+        let g64: [[f64; 8]; Q] = std::array::from_fn(|_| std::array::from_fn(|_| rnd()));
+        let wp = [1.0 / 0.8, 1.0 / 5.0, 1.0 / 20.0, 1.9, 1.0, 0.1, 1.5, 0.05];
+        let wm = wp.map(|w| omega_minus(w, 3.0 / 16.0));
+        let fz = [1e-4, -2e-5, 3e-7, 0.0, 1e-6, 5e-5, -1e-4, 2e-6];
+        let force = [[0.0; 8], [0.0; 8], fz];
+        let (mut a, mut b) = (g64, g64);
+        let ua = collide_chunk_velocity(&mut a, &force, &wp, &wm, false);
+        let ub = collide_chunk_velocity(&mut b, &force, &wp, &wm, true);
+        assert_eq!(a, b);
+        assert_eq!(ua, ub);
+        let g32: [[f32; 8]; Q] = g64.map(|r| r.map(|v| v as f32));
+        let (f32w, f32m) = (wp.map(|v| v as f32), wm.map(|v| v as f32));
+        let force32 = force.map(|r| r.map(|v| v as f32));
+        let (mut a, mut b) = (g32, g32);
+        collide_chunk_velocity(&mut a, &force32, &f32w, &f32m, false);
+        collide_chunk_velocity(&mut b, &force32, &f32w, &f32m, true);
+        assert_eq!(a, b);
     }
 
     #[test]

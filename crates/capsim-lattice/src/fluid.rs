@@ -4,8 +4,8 @@ use crate::collision::Collision;
 use crate::d3q19::{mirror_y, opposite, C, Q, W};
 use crate::geometry::{Geometry, RowSpan, WallRule};
 use crate::kernel::{
-    sweep_rows, wall_pass, BoxDims, FieldForce, FieldForceVelocity, FieldRelax, SimdLevel, SyncPtr,
-    UniformForce, UniformRelax, WallEntry,
+    sweep_rows, wall_pass, AxialForce, BoxDims, FieldForce, FieldForceVelocity, FieldRelax,
+    SimdLevel, SyncPtr, UniformForce, UniformRelax, WallEntry,
 };
 use crate::real::Real;
 use rayon::prelude::*;
@@ -1428,10 +1428,15 @@ impl<T: Real> StepCtx<'_, T> {
             }
         };
         let (simd, ptr, dims, odd) = (self.simd, self.ptr, self.dims, self.odd);
-        // Six monomorphized variants: a scene pays only for the fields it has.
+        // Seven monomorphized variants: a scene pays only for the fields it has.
         // SAFETY: rows of this box, concurrent calls belong to one step (module `kernel`).
         unsafe {
             match (self.field, self.relax, self.vel) {
+                // A tube's pressure gradient: the axial variant (x and y force terms left out).
+                (None, None, _) if self.uniform[0] == T::ZERO && self.uniform[1] == T::ZERO => {
+                    let fs = AxialForce(self.uniform[2]);
+                    sweep_rows(simd, ptr, dims, rows, odd, &fs, &self.relax_u, &mut on_row)
+                }
                 (None, None, _) => {
                     let fs = UniformForce(self.uniform);
                     sweep_rows(simd, ptr, dims, rows, odd, &fs, &self.relax_u, &mut on_row)

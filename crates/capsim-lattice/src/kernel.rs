@@ -94,6 +94,9 @@ pub(crate) trait LaneForce<T: Real>: Sync {
     const UNIFORM: bool;
     /// True when the sweep hands the collision velocity of every node to [`Self::store_u`].
     const STORES_U: bool = false;
+    /// True when the force is uniform and along z only (F = (0, 0, Fz): a tube's pressure
+    /// gradient): the collision then skips the terms of Fx and Fy.
+    const AXIAL: bool = false;
     fn fill(&self, node0: usize, lanes: usize, out: &mut [[T; LANES]; 3]);
     /// Store the collision velocity `u[a][l]` of the nodes `node0 .. node0 + lanes`, the
     /// chunk at offset `x` of `row`.
@@ -128,6 +131,18 @@ impl<T: Real> LaneForce<T> for UniformForce<T> {
         for a in 0..3 {
             out[a] = [self.0[a]; LANES];
         }
+    }
+}
+
+/// A uniform body force along z, (0, 0, Fz): [`UniformForce`] with the x and y terms of the
+/// collision left out (the same values, up to the sign of an exact zero).
+pub(crate) struct AxialForce<T>(pub T);
+impl<T: Real> LaneForce<T> for AxialForce<T> {
+    const UNIFORM: bool = true;
+    const AXIAL: bool = true;
+    #[inline(always)]
+    fn fill(&self, _: usize, _: usize, out: &mut [[T; LANES]; 3]) {
+        *out = [[T::ZERO; LANES], [T::ZERO; LANES], [self.0; LANES]];
     }
 }
 
@@ -354,7 +369,7 @@ unsafe fn sweep_rows_body<T: Real, FS: LaneForce<T>, RS: LaneRelax<T>>(
             if !RS::UNIFORM {
                 rs.fill(n0 + x, LANES, &mut wp, &mut wm);
             }
-            let u = collide_chunk_velocity(&mut g, &force, &wp, &wm);
+            let u = collide_chunk_velocity(&mut g, &force, &wp, &wm, FS::AXIAL);
             if FS::STORES_U {
                 fs.store_u(row, x, n0 + x, LANES, &u);
             }
@@ -386,7 +401,7 @@ unsafe fn sweep_rows_body<T: Real, FS: LaneForce<T>, RS: LaneRelax<T>>(
                 wm = [T::ONE; LANES];
                 rs.fill(n0 + x, lanes, &mut wp, &mut wm);
             }
-            let u = collide_chunk_velocity(&mut g, &force, &wp, &wm);
+            let u = collide_chunk_velocity(&mut g, &force, &wp, &wm, FS::AXIAL);
             if FS::STORES_U {
                 fs.store_u(row, x, n0 + x, lanes, &u);
             }
