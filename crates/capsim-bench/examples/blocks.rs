@@ -1,5 +1,5 @@
 //! Noise-robust timing on a shared machine (the A/B runs of docs/performance.md, session 4): `blocks [R] [L] [blocks] [steps per block]`
-//! (THREADS=n, F64=1 for f64). Prints the best and the median block, in wall-clock MLUPS
+//! (THREADS=n, F64=1 for f64, RELAX=1 for the per-node relaxation sweep). Prints the best and the median block, in wall-clock MLUPS
 //! and (one thread) in MLUPS of the process's CPU time, which excludes time-sharing.
 use capsim_lattice::*;
 fn cpu_s() -> f64 {
@@ -22,6 +22,11 @@ fn run<T: Real>(r: f64, l: usize, blocks: usize, steps: usize, threads: usize) {
         },
     )
     .unwrap();
+    if std::env::var("RELAX").is_ok_and(|v| v == "1") {
+        // The per-node relaxation sweep (viscosity contrast), here with τ everywhere the same.
+        let w = T::from_f64(1.0 / 12.5);
+        f.enable_relaxation_field().iter_mut().for_each(|x| *x = w);
+    }
     for _ in 0..6 {
         f.step([0.0, 0.0, 1e-6]);
     }
