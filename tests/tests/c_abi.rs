@@ -386,7 +386,8 @@ fn membrane_stiffer_than_the_lattice_fluid_is_an_error_at_initialization() {
     let logs: Vec<String> = i.log_messages().iter().map(|m| m.message.clone()).collect();
     assert!(
         logs.iter()
-            .any(|m| m.contains("membrane–lattice stiffness M") && m.contains("30.0")),
+            // M = 30.004 here (docs/hard-cases.md), shown with two decimals.
+            .any(|m| m.contains("membrane–lattice stiffness M") && m.contains("= 30.00 ")),
         "{err} / {logs:?}"
     );
     i.reset().unwrap();

@@ -1,11 +1,19 @@
 //! The coupled-step rows of `capsim bench` alone, for one capsule diameter:
 //! `cargo run --release -p capsim-bench --example coupled -- [diameter] [steps] [rounds] [threads]`.
 fn main() {
-    let a = capsim_bench::ab::numeric_args();
-    let d = a.first().copied().unwrap_or(32.0);
-    let steps = a.get(1).copied().unwrap_or(60.0) as usize;
-    let rounds = a.get(2).copied().unwrap_or(5.0) as usize;
-    let threads = a.get(3).copied().unwrap_or(2.0) as usize;
+    let capsim_bench::ab::SceneArgs {
+        diameter: d,
+        steps,
+        rounds,
+        threads,
+        ..
+    } = capsim_bench::ab::SceneArgs::parse(capsim_bench::ab::SceneArgs {
+        diameter: 32.0,
+        steps: 60,
+        rounds: 5,
+        threads: 2,
+        u: 0.02,
+    });
     let r = capsim_bench::coupled::measure(d, threads, steps, rounds);
     println!("{}", serde_json::to_string(&r).expect("json"));
     // Where a split step's time goes, per step.

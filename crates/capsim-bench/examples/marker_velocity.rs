@@ -3,16 +3,23 @@
 //! --example marker_velocity -- [diameter] [steps] [rounds] [threads] [u]`. Prints the best
 //! and median ms per step of each, the phases of a split step (per step, over all blocks),
 //! and the r/R and D12 difference after all the blocks.
-use capsim_bench::ab::{alternated_blocks, numeric_args};
+use capsim_bench::ab::{alternated_blocks, SceneArgs};
 use capsim_capsule::{CapsuleInTube, CapsuleParams, MarkerVelocity};
 
 fn main() {
-    let a = numeric_args();
-    let d = a.first().copied().unwrap_or(16.0);
-    let steps = a.get(1).copied().unwrap_or(200.0) as usize;
-    let rounds = a.get(2).copied().unwrap_or(3.0) as usize;
-    let threads = a.get(3).copied().unwrap_or(1.0) as usize;
-    let u = a.get(4).copied().unwrap_or(0.02);
+    let SceneArgs {
+        diameter: d,
+        steps,
+        rounds,
+        threads,
+        u,
+    } = SceneArgs::parse(SceneArgs {
+        diameter: 16.0,
+        steps: 200,
+        rounds: 3,
+        threads: 1,
+        u: 0.02,
+    });
     // Timing only: beyond the stability limits too (at d0 = 32, u = 0.02 the collision
     // velocity's M = 6.7 is above its 3.5, and the run blows up at step 300; both modes do
     // the same work per step until then).

@@ -2,16 +2,23 @@
 //! blocks: `cargo run --release -p capsim-bench --example symmetry -- [diameter] [steps]
 //! [rounds] [threads] [u]`. Prints the best and median ms per step of each, and the largest
 //! r/R difference after all the blocks.
-use capsim_bench::ab::{alternated_blocks, numeric_args};
+use capsim_bench::ab::{alternated_blocks, SceneArgs};
 use capsim_capsule::{CapsuleInTube, CapsuleParams, Symmetry};
 
 fn main() {
-    let a = numeric_args();
-    let d = a.first().copied().unwrap_or(16.0);
-    let steps = a.get(1).copied().unwrap_or(200.0) as usize;
-    let rounds = a.get(2).copied().unwrap_or(3.0) as usize;
-    let threads = a.get(3).copied().unwrap_or(1.0) as usize;
-    let u = a.get(4).copied().unwrap_or(0.01);
+    let SceneArgs {
+        diameter: d,
+        steps,
+        rounds,
+        threads,
+        u,
+    } = SceneArgs::parse(SceneArgs {
+        diameter: 16.0,
+        steps: 200,
+        rounds: 3,
+        threads: 1,
+        u: 0.01,
+    });
     let make = |symmetry| {
         CapsuleInTube::<f32>::new(CapsuleParams {
             resolution: d,

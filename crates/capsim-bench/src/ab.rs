@@ -15,6 +15,36 @@ pub fn numeric_args() -> Vec<f64> {
         .collect()
 }
 
+/// The arguments the capsule A/B examples share: `[diameter] [steps] [rounds] [threads] [u]`.
+#[derive(Debug, Clone, Copy)]
+pub struct SceneArgs {
+    /// Lattice nodes per capsule diameter.
+    pub diameter: f64,
+    /// Steps per block.
+    pub steps: usize,
+    /// Rounds of alternated blocks.
+    pub rounds: usize,
+    /// Threads per simulation.
+    pub threads: usize,
+    /// Lattice velocity u.
+    pub u: f64,
+}
+
+impl SceneArgs {
+    /// [`numeric_args`] in that order, each missing one taken from `defaults`.
+    pub fn parse(defaults: SceneArgs) -> SceneArgs {
+        let a = numeric_args();
+        let get = |k: usize, d: f64| a.get(k).copied().unwrap_or(d);
+        SceneArgs {
+            diameter: get(0, defaults.diameter),
+            steps: get(1, defaults.steps as f64) as usize,
+            rounds: get(2, defaults.rounds as f64) as usize,
+            threads: get(3, defaults.threads as f64) as usize,
+            u: get(4, defaults.u),
+        }
+    }
+}
+
 /// Runs `rounds` rounds of one block of `steps` calls of `step` per variant, the variants
 /// in turn, and returns each variant's ms per step per block, sorted (best first).
 pub fn alternated_blocks<S>(

@@ -791,8 +791,10 @@ pub fn choose_lattice_velocity(params: &CapsuleParams) -> Result<VelocityChoice,
 /// The largest u with M(u) ≤ the limit at τ(u) (M grows as u², the limit does not grow with
 /// u): bisection over (0, 1], to 1e-12 relative.
 fn lattice_stiffness_bound(params: &CapsuleParams, a0: f64, radius: f64, h: f64) -> f64 {
-    // ν = 2 u R / Re (capsim-units' tube definition), so τ(u) is linear in u.
-    let tau = |u: f64| capsim_units::tau_from_nu(2.0 * u * radius / params.reynolds);
+    // τ(u) is linear in u (the tube's ν = 2 u R / Re).
+    let tau = |u: f64| {
+        capsim_units::tau_from_nu(capsim_units::tube_viscosity(u, radius, params.reynolds))
+    };
     let excess = |u: f64| {
         lattice_stiffness_ratio(params.skalak_c, params.capillary, params.reynolds, u, a0, h)
             - params.marker_velocity.lattice_stiffness_limit(tau(u))

@@ -165,13 +165,16 @@ fn membrane_stiffer_than_the_lattice_fluid_is_refused_and_blows_up_when_forced()
     let e = CapsuleInTube::<f32>::new(p).err().expect("refused");
     let mut sim = CapsuleInTube::<f32>::new_beyond_stability_limits(p).unwrap();
     let m = ratio_of(&sim);
+    // The message names M with two decimals, the value of the scene's own units.
+    let shown = format!("{m:.2}");
     assert!(
         matches!(&e, CapsuleError::StabilityLimit { what, .. }
-            if what.contains("membrane–lattice stiffness") && what.contains("30.0")),
-        "{e}"
+            if what.contains("membrane–lattice stiffness") && what.contains(&shown)),
+        "{e} (M = {shown})"
     );
     // The closed form (3/2)(1+2C) u² a0/(Ca Re h) against S (τ − 1/2) from the scene's own
-    // units: the same number to round-off.
+    // units: two routes through a handful of f64 products and quotients, so equal to within
+    // a few ulp; 1e-9 relative leaves room and still catches any wrong factor.
     let (p, u) = (sim.params(), sim.units());
     let h = sim
         .membrane()
@@ -250,6 +253,8 @@ fn the_collision_velocity_has_its_own_lower_stiffness_limit() {
         MarkerVelocity::Collision,
     ))
     .unwrap();
+    // The bisection stops at 1e-12 relative in u, so M (∝ u²) is within ~1e-11 of the
+    // limit; 1e-9 allows the two routes' round-off as above.
     let m = ratio_of(&sim);
     assert!(
         (m - LATTICE_STIFFNESS_LIMIT_COLLISION).abs() < 1e-9,

@@ -159,7 +159,7 @@ impl TubeUnits {
             });
         }
         let u = input.lattice_velocity;
-        let nu = u * 2.0 * radius / input.reynolds;
+        let nu = tube_viscosity(u, radius, input.reynolds);
         let tau = tau_from_nu(nu);
         if !(tau > 0.5 && tau <= MAX_TAU) {
             return Err(UnitsError::Tau {
@@ -233,6 +233,13 @@ impl TubeUnits {
             tube_diameter_m,
         })
     }
+}
+
+/// Kinematic viscosity ν = u · 2R / Re of a tube scene (lattice units): Re is built on the
+/// centreline velocity Vmax = u (Δx/Δt) and the tube diameter 2R (Δx), as in
+/// [`TubeUnits::new`].
+pub fn tube_viscosity(lattice_velocity: f64, radius: f64, reynolds: f64) -> f64 {
+    lattice_velocity * 2.0 * radius / reynolds
 }
 
 /// τ = 3ν + 1/2 (lattice units, cs² = 1/3).
