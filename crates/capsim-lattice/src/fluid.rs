@@ -738,6 +738,7 @@ impl<T: Real> Fluid<T> {
             // One thread: plain loops on the calling thread (rayon's global pool is never
             // used).
             serial: self.config.threads == 1,
+            prefetch_inputs: self.config.threads == 1,
         }
     }
 
@@ -1367,6 +1368,50 @@ fn plane_index(geom: &Geometry) -> (Vec<usize>, Vec<usize>) {
 /// Nodes per chunk of a row in [`Fluid::stats`] (the partial sums live on the stack).
 const STATS_CHUNK: usize = 64;
 
+/// Wall entries requested ahead of the wall pass, about one row's links (a row of the
+/// paper-size tube has ~17 cut links).
+const PREFETCH_ENTRIES: usize = 24;
+
+/// Ask for the cache lines of `entries` and, with `inputs`, of the populations they read (a
+/// hint: it never changes a value).
+///
+/// The wall pass runs a plane behind the sweep, and perf sampling put most of its time on
+/// the loads of the entry and of its inputs: the table is a stream the hardware prefetcher
+/// loses among the sweep's 19, and the inputs were no longer in L1 (paper-size tube, f32,
+/// the pass was 15 % of the step). Requested a row ahead, both are there in time. Measured
+/// with alternated `examples/blocks` runs (session 12): the table alone +8 % on two
+/// threads, the table and the inputs +8–10 % on one (and +5 % on two, where the table
+/// alone is better).
+#[inline]
+fn prefetch_entries<T>(f: SyncPtr<T>, entries: &[WallEntry<T>], inputs: bool) {
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (f, entries, inputs);
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+        let p = entries.as_ptr() as *const u8;
+        let bytes = std::mem::size_of_val(entries);
+        let mut off = 0;
+        while off < bytes {
+            // SAFETY: `_mm_prefetch` never faults; the pointer is inside `entries`.
+            unsafe {
+                _mm_prefetch::<_MM_HINT_T0>(p.add(off) as *const i8);
+            }
+            off += 64;
+        }
+        if inputs {
+            for e in entries {
+                // SAFETY: `_mm_prefetch` never faults; the table's indices lie inside F.
+                unsafe {
+                    _mm_prefetch::<_MM_HINT_T0>(f.0.add(e.a as usize) as *const i8);
+                    _mm_prefetch::<_MM_HINT_T0>(f.0.add(e.b as usize) as *const i8);
+                    _mm_prefetch::<_MM_HINT_T0>(f.0.add(e.c as usize) as *const i8);
+                }
+            }
+        }
+    }
+}
+
 /// Everything one sweep of one step needs, shared by the threads of the sweep.
 struct StepCtx<'a, T: Real> {
     ptr: SyncPtr<T>,
@@ -1390,6 +1435,9 @@ struct StepCtx<'a, T: Real> {
     magic: T,
     lag: usize,
     serial: bool,
+    /// Prefetch the inputs of the next row's wall links too (one thread; see
+    /// `prefetch_entries`).
+    prefetch_inputs: bool,
 }
 
 impl<T: Real> StepCtx<'_, T> {
@@ -1426,6 +1474,10 @@ impl<T: Real> StepCtx<'_, T> {
                 self.walls(&links[next..end]);
                 next = end;
             }
+            // The next row's links: their table lines (and on one thread their inputs)
+            // arrive while that row is swept (docs/performance.md, session 12).
+            let ahead = &links[next..(next + PREFETCH_ENTRIES).min(links.len())];
+            prefetch_entries(self.ptr, ahead, self.prefetch_inputs);
         };
         let (simd, ptr, dims, odd) = (self.simd, self.ptr, self.dims, self.odd);
         // Seven monomorphized variants: a scene pays only for the fields it has.
