@@ -31,10 +31,17 @@ pub struct LatticeResult {
     pub simd: SimdLevel,
     /// Steps timed.
     pub steps: u64,
-    /// Wall seconds per step.
+    /// Wall seconds per step, mean over every timed step.
     pub seconds_per_step: f64,
-    /// Million fluid-lattice updates per second.
+    /// Million fluid-lattice updates per second, mean over every timed step.
     pub mlups: f64,
+    /// Timed blocks of at least [`BLOCK_SECONDS`] each.
+    pub blocks: usize,
+    /// Million fluid-lattice updates per second in the fastest block: the same statistic
+    /// as the bandwidth's (STREAM reports the best of its trials, of about the same
+    /// length), so that the two compare on a host whose speed swings from one moment to
+    /// the next.
+    pub mlups_best_block: f64,
     /// Bytes moved per fluid-node update by the sweep (2·19·sizeof(T), plus 4·sizeof(T)
     /// read for the per-node fields when present).
     pub bytes_per_update: usize,
@@ -42,9 +49,16 @@ pub struct LatticeResult {
     pub memory_per_node: usize,
     /// MLUPS the measured bandwidth allows (triad traffic incl. write-allocate).
     pub bandwidth_limit_mlups: f64,
-    /// mlups / bandwidth_limit_mlups.
+    /// mlups_best_block / bandwidth_limit_mlups: best against best.
     pub roofline_fraction: f64,
+    /// mlups / bandwidth_limit_mlups: the mean rate against the best bandwidth (the
+    /// definition until session 11; lower on a noisy host).
+    pub roofline_fraction_mean: f64,
 }
+
+/// Shortest timed block of the lattice, seconds (a STREAM trial of the bandwidth
+/// measurement moves 1 GiB, 30-70 ms on the project's machine).
+pub const BLOCK_SECONDS: f64 = 0.02;
 
 fn bytes_per_update<T: Real>(variant: &str) -> usize {
     let t = std::mem::size_of::<T>();
@@ -96,16 +110,27 @@ fn measure_one<T: Real>(
     for _ in 0..4 {
         fluid.step(force);
     }
+    // Blocks of an even number of steps (both parities of the AA pattern), each at least
+    // BLOCK_SECONDS long.
     let mut steps = 0u64;
+    let mut best_block = f64::INFINITY;
+    let mut blocks = 0;
     let start = Instant::now();
     while start.elapsed().as_secs_f64() < min_seconds || steps < 4 {
-        fluid.step(force);
-        fluid.step(force);
-        steps += 2;
+        let (t0, mut n) = (Instant::now(), 0u64);
+        while t0.elapsed().as_secs_f64() < BLOCK_SECONDS.min(min_seconds) || n < 2 {
+            fluid.step(force);
+            fluid.step(force);
+            n += 2;
+        }
+        best_block = best_block.min(t0.elapsed().as_secs_f64() / n as f64);
+        steps += n;
+        blocks += 1;
     }
     let secs = start.elapsed().as_secs_f64() / steps as f64;
     fluid.check(force).expect("bench run stays healthy");
     let mlups = fluid_nodes as f64 / secs / 1e6;
+    let mlups_best_block = fluid_nodes as f64 / best_block / 1e6;
     let bpu = bytes_per_update::<T>(variant);
     let limit = bw.triad_traffic_gb_s * 1e9 / bpu as f64 / 1e6;
     LatticeResult {
@@ -122,10 +147,13 @@ fn measure_one<T: Real>(
         steps,
         seconds_per_step: secs,
         mlups,
+        blocks,
+        mlups_best_block,
         bytes_per_update: bpu,
         memory_per_node: fluid.bytes_per_node(),
         bandwidth_limit_mlups: limit,
-        roofline_fraction: mlups / limit,
+        roofline_fraction: mlups_best_block / limit,
+        roofline_fraction_mean: mlups / limit,
     }
 }
 

@@ -129,7 +129,7 @@ pub fn run_bench(opts: &BenchOptions) -> BenchReport {
         notes: vec![
             "MLUPS count fluid nodes only; solid nodes of the bounding box are never updated.".into(),
             "bytes_per_update = 2·19·sizeof(T) (in-place AA pattern: each population read and written once); wall-link passes are extra and included in the timing.".into(),
-            "roofline_fraction = MLUPS / (triad bandwidth incl. write-allocate / bytes_per_update), both measured in this run.".into(),
+            "roofline_fraction = best-block MLUPS / (best-trial triad bandwidth incl. write-allocate / bytes_per_update), both measured in this run, both the best of about a second or more of ~20-70 ms windows (STREAM's own statistic); roofline_fraction_mean uses the mean MLUPS of the whole timing instead.".into(),
             "The machine is a shared VM: repeats vary by ±20-30 %; compare rows of one run only.".into(),
             "Coupled rows: non-fluid share = 1 − (fluid step alone)/(coupled step), the fluid alone on the same lattice with a force field, blocks of the three variants alternated.".into(),
         ],
@@ -161,12 +161,15 @@ impl BenchReport {
             s,
             "\n### Lattice (MLUPS = million fluid-node updates per second)\n"
         );
-        let _ = writeln!(s, "| case | fluid nodes | wall links | precision | threads | variant | SIMD | MLUPS | bytes/update | bandwidth limit MLUPS | roofline fraction | memory/box node B |");
-        let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|");
+        let _ = writeln!(s, "| case | fluid nodes | wall links | precision | threads | variant | SIMD | MLUPS mean | MLUPS best block | bytes/update | bandwidth limit MLUPS | roofline fraction (best) | roofline fraction (mean) | memory/box node B |");
+        let _ = writeln!(
+            s,
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+        );
         for l in &self.lattice {
             let _ = writeln!(
                 s,
-                "| {} | {} | {} | {} | {} | {} | {:?} | {:.1} | {} | {:.0} | {:.2} | {} |",
+                "| {} | {} | {} | {} | {} | {} | {:?} | {:.1} | {:.1} | {} | {:.0} | {:.2} | {:.2} | {} |",
                 l.case,
                 l.fluid_nodes,
                 l.wall_links,
@@ -175,9 +178,11 @@ impl BenchReport {
                 l.variant,
                 l.simd,
                 l.mlups,
+                l.mlups_best_block,
                 l.bytes_per_update,
                 l.bandwidth_limit_mlups,
                 l.roofline_fraction,
+                l.roofline_fraction_mean,
                 l.memory_per_node
             );
         }

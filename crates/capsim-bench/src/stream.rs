@@ -26,7 +26,10 @@ pub struct StreamResult {
 /// caches — or 2^20 in quick mode.
 pub fn measure(threads: usize, quick: bool) -> StreamResult {
     let n: usize = if quick { 1 << 20 } else { 1 << 25 };
-    let reps = if quick { 2 } else { 6 };
+    // Trials per kernel: at least this many, and at least `min_seconds` of them, so that
+    // the best trial had as many chances at a quiet moment of the host as the lattice's
+    // best block (`lattice::BLOCK_SECONDS`, about 2 s of blocks per row).
+    let (reps, min_seconds) = if quick { (2, 0.0) } else { (6, 1.0) };
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
@@ -47,10 +50,12 @@ pub fn measure(threads: usize, quick: bool) -> StreamResult {
         c.par_chunks_mut(chunk).for_each(|x| x.fill(0.5));
         let best = |f: &mut dyn FnMut()| {
             let mut t = f64::INFINITY;
-            for _ in 0..reps {
+            let (start, mut k) = (Instant::now(), 0);
+            while k < reps || start.elapsed().as_secs_f64() < min_seconds {
                 let s = Instant::now();
                 f();
                 t = t.min(s.elapsed().as_secs_f64());
+                k += 1;
             }
             t
         };
