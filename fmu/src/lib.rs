@@ -430,6 +430,9 @@ impl Capsim {
                 },
                 s.positions().len(), p.threads
             ));
+            if let Some(w) = s.stability_warning() {
+                log.warning(&w);
+            }
         });
         Ok(sim)
     }
@@ -470,12 +473,17 @@ impl Fmi2Model for Capsim {
         Ok(m)
     }
 
-    fn do_step(&mut self, values: &mut Values, t: f64, h: f64, _log: &Log) -> Result<(), String> {
+    fn do_step(&mut self, values: &mut Values, t: f64, h: f64, log: &Log) -> Result<(), String> {
         let pulsation = (values.real(vr::AMPLITUDE), values.real(vr::FREQUENCY));
         if pulsation != self.pulsation {
             on_sim!(&mut self.sim, s => s.set_pulsation(pulsation.0, pulsation.1))
                 .map_err(|e| e.to_string())?;
             self.pulsation = pulsation;
+            // A larger amplitude may bring the run into the range where pulsatile runs blew
+            // up at a forcing peak (a warning: such runs also ran).
+            if let Some(w) = on_sim!(&self.sim, s => s.stability_warning()) {
+                log.warning(&w);
+            }
         }
         on_sim!(&mut self.sim, s => {
             // The lattice clock: the step count that reaches t + h (rounded), so that any

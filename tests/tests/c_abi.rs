@@ -397,6 +397,40 @@ fn membrane_stiffer_than_the_lattice_fluid_is_an_error_at_initialization() {
 }
 
 #[test]
+fn a_pulsatile_run_past_the_peak_stiffness_is_warned_in_the_log() {
+    // Resolution 12, A = 2, f* = 0.5, u = 0.025: M (1 + A) = 15.6, above the warning level 12
+    // (it blows up at the first forcing peak, docs/hard-cases.md, session 12). It initializes
+    // (a warning, not a refusal) and the log carries a Warning that names M (1 + A). The
+    // defaults (A = 1, u = 0.02: 6.7) carry none until the amplitude is raised to 4 between
+    // two steps (16.7).
+    let warnings = |i: &Instance| -> Vec<String> {
+        i.log_messages()
+            .iter()
+            .filter(|m| m.status == Some(fmi2_host::Status::Warning))
+            .map(|m| m.message.clone())
+            .collect()
+    };
+    let fmu = open();
+    let mut i = fmu.instantiate("peak", true).unwrap();
+    i.set_integer("resolution", 12).unwrap();
+    i.set_real("amplitude", 2.0).unwrap();
+    i.set_real("frequency", 0.5).unwrap();
+    i.set_real("lattice_velocity", 0.025).unwrap();
+    i.initialize(0.0, None).unwrap();
+    let w = warnings(&i);
+    assert!(w.iter().any(|m| m.contains("M (1 + A) = 15.6")), "{w:?}");
+    let mut calm = fmu.instantiate("calm", true).unwrap();
+    calm.set_integer("resolution", 12).unwrap();
+    calm.initialize(0.0, None).unwrap();
+    assert!(warnings(&calm).is_empty(), "{:?}", warnings(&calm));
+    calm.do_step(0.0, 0.002).unwrap();
+    calm.set_real("amplitude", 4.0).unwrap();
+    calm.do_step(0.002, 0.002).unwrap();
+    let w = warnings(&calm);
+    assert!(w.iter().any(|m| m.contains("M (1 + A) = 16.7")), "{w:?}");
+}
+
+#[test]
 fn value_references_and_bad_values() {
     let fmu = open();
     let mut i = fmu.instantiate("values", false).unwrap();

@@ -1,25 +1,66 @@
 //! The explicit coupling's stability against the membrane–lattice stiffness ratio M
 //! (docs/hard-cases.md, "The membrane against the lattice fluid"):
-//! `cargo run --release -p capsim-capsule --example stability [-- JOBS]`, or one case:
-//! `... --example stability -- RESOLUTION U post-stream|collision CA STEPS [AMPLITUDE]`
-//! (pulsatile at f* = 0.5 when AMPLITUDE > 0).
+//! `cargo run --release -p capsim-capsule --example stability [-- JOBS]`, the pulsatile map
+//! of session 12 with `-- pulsatile [JOBS]`, or one case:
+//! `... --example stability -- RESOLUTION U post-stream|collision CA STEPS [AMPLITUDE [F*]]`
+//! (pulsatile when AMPLITUDE > 0, at f* = 0.5 unless F* is given). `WALL=halfway` runs with
+//! the halfway bounce-back wall, `FULL=1` prints each blow-up's whole message.
 //!
 //! Runs each case of the map (steady tube, and ten pulsatile cases at A = 1, f* = 0.5;
 //! r0/R = 0.45, C = 100, the paper's bending, one thread per run, JOBS runs at a time,
 //! default 2) with `new_beyond_stability_limits`, and
-//! prints one markdown row per case: τ, S, M, whether `CapsuleInTube::new` accepts it, and
-//! the step at which it blew up (with the first words of the message) or "stable".
+//! prints one markdown row per case: τ, S, M, M (1 + A), whether `CapsuleInTube::new`
+//! accepts it, and the step at which it blew up (with the first words of the message) or
+//! "stable". The pulsatile map runs each case for a time in γ̇m t (past two forcing peaks at
+//! f* = 0.5 and 5, past the first at f* = 0.05) instead of a number of steps.
 use capsim_capsule::{
     lattice_stiffness_ratio, stiffness_number, CapsuleInTube, CapsuleParams, MarkerVelocity,
 };
 use std::sync::Mutex;
 
-/// (resolution, lattice velocity u, marker velocity, Ca, steps, amplitude A at f* = 0.5).
-type Case = (f64, f64, MarkerVelocity, f64, u64, f64);
+/// (resolution, lattice velocity u, marker velocity, Ca, steps, amplitude A, f*, end time
+/// in γ̇m t; the run stops at whichever of the steps and the end time comes first, 0 = none).
+type Case = (f64, f64, MarkerVelocity, f64, u64, f64, f64, f64);
+
+/// A case of the session-11 map: steps only, f* = 0.5.
+fn old(d: f64, u: f64, mv: MarkerVelocity, ca: f64, steps: u64, amplitude: f64) -> Case {
+    (d, u, mv, ca, steps, amplitude, 0.5, 0.0)
+}
+
+/// The pulsatile map of session 12 (post-stream velocity, Ca = 1.2): how the stable M
+/// depends on the amplitude and the frequency.
+fn pulsatile_cases() -> Vec<Case> {
+    use MarkerVelocity::PostStream as P;
+    let t = |f: f64| if f < 0.1 { 7.0 } else { 3.0 };
+    let case = |d: f64, u: f64, a: f64, f: f64| (d, u, P, 1.2, 0, a, f, t(f));
+    vec![
+        // f* = 0.05, A = 1 (the optimizer's range): the first peak at γ̇m t = 5.
+        case(12.0, 0.025, 1.0, 0.05),
+        case(12.0, 0.028, 1.0, 0.05),
+        case(12.0, 0.033, 1.0, 0.05),
+        case(16.0, 0.025, 1.0, 0.05),
+        case(16.0, 0.03, 1.0, 0.05),
+        case(16.0, 0.033, 1.0, 0.05),
+        // f* = 0.5, A = 2 and A = 0.5, M (1 + A) from 5.6 to 18.
+        case(12.0, 0.023, 2.0, 0.5),
+        case(12.0, 0.025, 2.0, 0.5),
+        case(16.0, 0.015, 2.0, 0.5),
+        case(16.0, 0.018, 2.0, 0.5),
+        case(16.0, 0.0228, 2.0, 0.5),
+        case(16.0, 0.0269, 2.0, 0.5),
+        case(16.0, 0.03, 0.5, 0.5),
+        case(16.0, 0.0323, 0.5, 0.5),
+        case(16.0, 0.035, 0.5, 0.5),
+        case(16.0, 0.038, 0.5, 0.5),
+        // f* = 5 (the flow hardly follows the forcing), A = 1.
+        case(16.0, 0.03, 1.0, 5.0),
+        case(16.0, 0.037, 1.0, 5.0),
+    ]
+}
 
 fn cases() -> Vec<Case> {
     use MarkerVelocity::{Collision as C, PostStream as P};
-    vec![
+    [
         (12.0, 0.04, P, 1.2, 6000, 0.0),
         (12.0, 0.06, P, 1.2, 6000, 0.0),
         (16.0, 0.04, P, 1.2, 5000, 0.0),
@@ -62,12 +103,15 @@ fn cases() -> Vec<Case> {
         (32.0, 0.026, P, 1.2, 5000, 1.0),
         (16.0, 0.02, C, 1.2, 5000, 1.0),
     ]
+    .into_iter()
+    .map(|(d, u, mv, ca, steps, a)| old(d, u, mv, ca, steps, a))
+    .collect()
 }
 
-fn run(&(d, u, mv, ca, steps, amplitude): &Case) -> String {
+fn run(&(d, u, mv, ca, steps, amplitude, frequency, end_time): &Case) -> String {
     let params = CapsuleParams {
         amplitude,
-        frequency: 0.5,
+        frequency,
         resolution: d,
         lattice_velocity: u,
         marker_velocity: mv,
@@ -75,13 +119,19 @@ fn run(&(d, u, mv, ca, steps, amplitude): &Case) -> String {
         r0_over_r: 0.45,
         threads: 1,
         check_interval: 10,
+        // WALL=halfway: the halfway bounce-back instead of the default Bouzidi wall.
+        wall: if std::env::var("WALL").is_ok_and(|w| w == "halfway") {
+            capsim_capsule::WallRule::Halfway
+        } else {
+            capsim_capsule::WallRule::default()
+        },
         ..Default::default()
     };
     let accepted = CapsuleInTube::<f32>::new(params).is_ok();
     let mut sim = match CapsuleInTube::<f32>::new_beyond_stability_limits(params) {
         Ok(s) => s,
         Err(e) => {
-            return format!("| {d} | {u} | {mv:?} | {ca} | | | | refused | setup error: {e} |")
+            return format!("| {d} | {u} | {mv:?} | {ca} | | | | | refused | setup error: {e} |")
         }
     };
     let units = *sim.units();
@@ -89,20 +139,35 @@ fn run(&(d, u, mv, ca, steps, amplitude): &Case) -> String {
     let h = m.mesh.edge_stats(&m.mesh.reference).mean;
     let s = stiffness_number(params.skalak_c, ca, u, units.a0, units.radius, h);
     let ratio = lattice_stiffness_ratio(params.skalak_c, ca, params.reynolds, u, units.a0, h);
-    let mut result = format!("stable for {steps} steps");
-    for _ in 0..steps {
+    let limit = if steps > 0 { steps } else { u64::MAX };
+    let mut result = String::new();
+    while sim.steps() < limit && (end_time == 0.0 || sim.gamma_t() < end_time) {
         if let Err(e) = sim.step() {
             let msg = e.to_string();
+            if std::env::var("FULL").is_ok() {
+                eprintln!("{msg}");
+            }
             let what = msg.split_once("): ").map_or(msg.as_str(), |(_, w)| w);
             let what: String = what.chars().take(56).collect();
-            result = format!("**blew up** at step {} ({what}…)", sim.steps());
+            result = format!(
+                "**blew up** at step {} (γ̇m t = {:.2}; {what}…)",
+                sim.steps(),
+                sim.gamma_t()
+            );
             break;
         }
     }
+    if result.is_empty() {
+        result = format!(
+            "stable for {} steps (γ̇m t = {:.2})",
+            sim.steps(),
+            sim.gamma_t()
+        );
+    }
     format!(
-        "| {d} | {u}{} | {} | {ca} | {:.1} | {s:.3} | {ratio:.1} | {} | {result} |",
+        "| {d} | {u}{} | {} | {ca} | {:.1} | {s:.3} | {ratio:.1} | {:.1} | {} | {result} |",
         if amplitude > 0.0 {
-            format!(", A = {amplitude}")
+            format!(", A = {amplitude}, f* = {frequency}")
         } else {
             String::new()
         },
@@ -111,6 +176,7 @@ fn run(&(d, u, mv, ca, steps, amplitude): &Case) -> String {
             MarkerVelocity::Collision => "collision",
         },
         units.tau,
+        ratio * (1.0 + amplitude),
         if accepted { "yes" } else { "refused" },
     )
 }
@@ -118,16 +184,27 @@ fn run(&(d, u, mv, ca, steps, amplitude): &Case) -> String {
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let num = |i: usize| -> f64 { args[i].parse().expect("a number") };
-    let (jobs, cases) = if args.len() == 5 || args.len() == 6 {
+    let (jobs, cases) = if (5..=7).contains(&args.len()) {
         let mv = match args[2].as_str() {
             "collision" => MarkerVelocity::Collision,
             _ => MarkerVelocity::PostStream,
         };
-        let amplitude = if args.len() == 6 { num(5) } else { 0.0 };
-        (
-            1,
-            vec![(num(0), num(1), mv, num(3), num(4) as u64, amplitude)],
-        )
+        let amplitude = if args.len() >= 6 { num(5) } else { 0.0 };
+        let frequency = if args.len() == 7 { num(6) } else { 0.5 };
+        let case = (
+            num(0),
+            num(1),
+            mv,
+            num(3),
+            num(4) as u64,
+            amplitude,
+            frequency,
+            0.0,
+        );
+        (1, vec![case])
+    } else if args.first().is_some_and(|a| a == "pulsatile") {
+        let jobs = args.get(1).map_or(2, |j| j.parse().expect("a number"));
+        (jobs, pulsatile_cases())
     } else {
         (args.first().map_or(2, |_| num(0) as usize), cases())
     };
@@ -148,8 +225,10 @@ fn main() {
             });
         }
     });
-    println!("| resolution | u | marker velocity | Ca | τ | S | M | accepted | result |");
-    println!("|---|---|---|---|---|---|---|---|---|");
+    println!(
+        "| resolution | u | marker velocity | Ca | τ | S | M | M (1 + A) | accepted | result |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|---|");
     for r in rows.into_inner().expect("rows") {
         println!("{r}");
     }

@@ -659,8 +659,8 @@ pub const STIFFNESS_LIMIT: f64 = 2.0;
 /// with M ≥ 20.4 blew up (within 26–654 steps, whatever the resolution); at τ = 9.5 and 12.5
 /// runs with M = 26.7 and 20 were stable. The bound is the largest stable M, a quarter below
 /// the first blow-up; it lets the default u = 0.02 run at every resolution (M = 13.3 from
-/// resolution 38, where the mesh is refined once more). A pulsation is not in it: at A = 1
-/// the forcing peak blows up runs from M (1 + A) ≈ 15 (docs/hard-cases.md).
+/// resolution 38, where the mesh is refined once more). A pulsation is not in it: pulsatile
+/// runs blew up at a forcing peak from M (1 + A) = 13 ([`PULSATILE_STIFFNESS_WARNING`]).
 pub const LATTICE_STIFFNESS_LIMIT: f64 = 15.0;
 
 /// The relaxation time from which [`LATTICE_STIFFNESS_LIMIT`] applies unscaled.
@@ -672,6 +672,18 @@ pub const LATTICE_STIFFNESS_TAU: f64 = 18.5;
 /// at resolution 32, τ = 19.7) and at M = 6.7 and 7.5 already at τ = 12.5 and 9.5, stable
 /// runs at 5.2 and 7.5 for the steps shown. No τ scaling.
 pub const LATTICE_STIFFNESS_LIMIT_COLLISION: f64 = 3.5;
+
+/// M (1 + A) above which a pulsatile run is warned at its start
+/// ([`CapsuleInTube::stability_warning`]), and which the automatic lattice velocity keeps
+/// to when A > 0. Measured in session 12 with the post-stream velocity (Ca = 1.2, C = 100,
+/// r0/R = 0.45; `examples/stability -- pulsatile`, docs/hard-cases.md): at f* = 0.5 runs
+/// blew up at the first or second forcing peak from M (1 + A) = 13.0 (A = 0.5 and 2, and
+/// 15.0 at A = 1), and every run up to 11.3 ran, but so did 13.2 (resolution 12, A = 2),
+/// 13.4 (resolution 32, A = 1) and one at 18.1 (A = 0.5); at f* = 0.05, resolution 12
+/// blew up at 13.1 and resolution 16 ran at 18.2; at f* = 5 (the flow hardly follows the
+/// forcing) 22.8 ran. No threshold separates the two, so this is a warning, not a refusal:
+/// below 12 every pulsatile run of the two maps ran.
+pub const PULSATILE_STIFFNESS_WARNING: f64 = 12.0;
 
 /// Membrane–lattice stiffness ratio M = K_s/(ρ c_s² h) = (1 + 2C) Gs/(ρ c_s² h) in lattice
 /// units, with K_s = (1 + 2C) Gs the Skalak membrane's area-dilation modulus, h the mean mesh
@@ -739,8 +751,9 @@ pub struct VelocityChoice {
 
 /// Choose u from Mach (u (1 + A) ≤ 0.1), accuracy (u ≤ 0.02, the default),
 /// kinetic lag (ωτ ≈ 3π f* u²/Re ≤ [`KINETIC_LAG_LIMIT`]), membrane stiffness
-/// (S ≤ [`STIFFNESS_LIMIT`]) and the membrane–lattice stiffness ratio
-/// (M ≤ [`MarkerVelocity::lattice_stiffness_limit`]).
+/// (S ≤ [`STIFFNESS_LIMIT`]), the membrane–lattice stiffness ratio
+/// (M ≤ [`MarkerVelocity::lattice_stiffness_limit`]) and, for a pulsation with the
+/// post-stream velocity, M (1 + A) ≤ [`PULSATILE_STIFFNESS_WARNING`].
 pub fn choose_lattice_velocity(params: &CapsuleParams) -> Result<VelocityChoice, CapsuleError> {
     let a0 = params.resolution / 2.0;
     let radius = a0 / params.confinement;
@@ -770,6 +783,21 @@ pub fn choose_lattice_velocity(params: &CapsuleParams) -> Result<VelocityChoice,
             lattice_stiffness_bound(params, a0, radius, h),
         ),
     ];
+    if params.amplitude > 0.0 && params.marker_velocity == MarkerVelocity::PostStream {
+        // M grows as u²: the u at which M (1 + A) reaches the warning level.
+        let m1 = lattice_stiffness_ratio(
+            params.skalak_c,
+            params.capillary,
+            params.reynolds,
+            1.0,
+            a0,
+            h,
+        );
+        limits.push((
+            "pulsation peak: M (1 + A) ≤ 12",
+            (PULSATILE_STIFFNESS_WARNING / (m1 * (1.0 + params.amplitude))).sqrt(),
+        ));
+    }
     if params.amplitude > 0.0 && params.frequency > 0.0 {
         let lag = (KINETIC_LAG_LIMIT * params.reynolds
             / (3.0 * std::f64::consts::PI * params.frequency))
@@ -1716,11 +1744,43 @@ impl<T: Real> CapsuleInTube<T> {
                 .lattice_stiffness_limit(self.units.tau),
             self.units.tau,
             if self.params.amplitude > 0.0 {
-                "; the limit is for steady flow, and a pulsation blows up from M (1 + A) ≈ 15"
+                format!(
+                    "; that limit is for steady flow: here M (1 + A) = {:.1}, and pulsatile \
+                     runs blew up at a forcing peak from 13 while all up to 11.3 ran \
+                     (docs/hard-cases.md)",
+                    self.lattice_stiffness * (1.0 + self.forcing.amplitude)
+                )
             } else {
-                ""
+                String::new()
             }
         )
+    }
+
+    /// A warning for a pulsatile run whose M (1 + A) is above
+    /// [`PULSATILE_STIFFNESS_WARNING`] (at the present amplitude, so the FMU can ask again
+    /// after a mid-run change): such runs may blow up at a forcing peak, where they stop with
+    /// the per-step message. None for steady flow, for the collision velocity (its own
+    /// limit is lower still) and below the level.
+    pub fn stability_warning(&self) -> Option<String> {
+        let amplitude = self.forcing.amplitude;
+        let peak = self.lattice_stiffness * (1.0 + amplitude);
+        if amplitude <= 0.0
+            || self.params.marker_velocity != MarkerVelocity::PostStream
+            // The automatic velocity meets the level to round-off: not a warning.
+            || peak <= PULSATILE_STIFFNESS_WARNING * (1.0 + 1e-9)
+        {
+            return None;
+        }
+        let u_safe = self.params.lattice_velocity * (PULSATILE_STIFFNESS_WARNING / peak).sqrt();
+        Some(format!(
+            "pulsatile run with membrane–lattice stiffness M (1 + A) = {peak:.1} \
+             (M = {:.1}, A = {amplitude}): in the measured maps pulsatile runs blew up at a \
+             forcing peak from M (1 + A) = 13, and every one up to 11.3 ran \
+             (docs/hard-cases.md). If this run stops at a peak, lower lattice_velocity to \
+             {u_safe:.4} or less (M (1 + A) ≤ {PULSATILE_STIFFNESS_WARNING}; 0 = the \
+             automatic choice), or lower the amplitude",
+            self.lattice_stiffness
+        ))
     }
 
     /// Every step: no membrane node may move faster than the lattice divergence speed (a

@@ -263,3 +263,59 @@ fn the_collision_velocity_has_its_own_lower_stiffness_limit() {
     let d = auto(MarkerVelocity::PostStream);
     assert_eq!(d.lattice_velocity, 0.02, "{d:?}");
 }
+
+#[test]
+fn a_pulsatile_run_past_the_peak_stiffness_is_warned_and_blows_up_at_the_peak() {
+    // Resolution 12, A = 2, f* = 0.5. u = 0.025: M = 5.2, M (1 + A) = 15.6, above the
+    // warning level 12; measured, it blows up at the first forcing peak (step 1200, γ̇m t =
+    // 0.50; docs/hard-cases.md, session 12). u = 0.02: M (1 + A) = 10.0, no warning, and
+    // it runs past the peak. Accepted either way: pulsatile runs at up to 22.8 also ran.
+    let case = |u: f64| CapsuleParams {
+        amplitude: 2.0,
+        frequency: 0.5,
+        ..map_case(12.0, u, MarkerVelocity::PostStream)
+    };
+    let mut sim = CapsuleInTube::<f32>::new(case(0.025)).expect("a warning, not a refusal");
+    let peak = format!("{:.1}", ratio_of(&sim) * 3.0);
+    let w = sim.stability_warning().expect("warned");
+    assert!(
+        w.contains(&format!("M (1 + A) = {peak}")) && w.contains("lower lattice_velocity"),
+        "{w}"
+    );
+    let stop = first_stop(&mut sim, 1500).expect("it blows up at the first peak");
+    assert!(matches!(stop, CapsuleError::Diverged { .. }), "{stop}");
+    assert!(
+        stop.to_string().contains(&format!("M (1 + A) = {peak}")),
+        "{stop}"
+    );
+    assert_clear(&stop);
+    // The peak is at γ̇m t = 0.5 (a quarter period); the calm case runs to 0.75.
+    let mut calm = CapsuleInTube::<f32>::new(case(0.02)).unwrap();
+    assert!(calm.stability_warning().is_none());
+    if let Err(e) = drive(&mut calm, 0.75) {
+        panic!("M (1 + A) = {:.1} must run: {e}", ratio_of(&calm) * 3.0);
+    }
+    // Raising the amplitude mid-run (what the FMU does at a new input) brings the warning.
+    calm.set_pulsation(4.0, 0.5).unwrap();
+    assert!(calm.stability_warning().is_some());
+    // The automatic velocity keeps M (1 + A) to the warning level: at A = 4 it is the
+    // binding limit (u = 0.017 against Mach's 0.02), met to round-off (a square root of a
+    // few f64 products; 1e-9 relative catches any wrong factor).
+    let choice = choose_lattice_velocity(&CapsuleParams {
+        amplitude: 4.0,
+        ..case(0.0)
+    })
+    .unwrap();
+    assert!(choice.limited_by.contains("pulsation peak"), "{choice:?}");
+    let auto = CapsuleInTube::<f32>::new(CapsuleParams {
+        amplitude: 4.0,
+        ..case(choice.lattice_velocity)
+    })
+    .unwrap();
+    let m_peak = ratio_of(&auto) * 5.0;
+    assert!(
+        (m_peak - capsim_capsule::PULSATILE_STIFFNESS_WARNING).abs() < 1e-9 * m_peak,
+        "M (1 + A) = {m_peak}"
+    );
+    assert!(auto.stability_warning().is_none());
+}

@@ -166,6 +166,9 @@ fn drive<T: Real>(
         ),
         None => println!("  lattice: the whole tube, {} fluid nodes", sim.fluid_nodes()),
     }
+    if let Some(w) = sim.stability_warning() {
+        eprintln!("warning: {w}");
+    }
     let physical = sim
         .units()
         .physical(scene.physical)
