@@ -478,11 +478,15 @@ impl Fmi2Model for Capsim {
         if pulsation != self.pulsation {
             on_sim!(&mut self.sim, s => s.set_pulsation(pulsation.0, pulsation.1))
                 .map_err(|e| e.to_string())?;
+            let amplitude_changed = pulsation.0 != self.pulsation.0;
             self.pulsation = pulsation;
-            // A larger amplitude may bring the run into the range where pulsatile runs blew
-            // up at a forcing peak (a warning: such runs also ran).
-            if let Some(w) = on_sim!(&self.sim, s => s.stability_warning()) {
-                log.warning(&w);
+            // A new amplitude may bring the run into the range where pulsatile runs blew up
+            // at a forcing peak (a warning: such runs also ran). A new frequency alone does
+            // not change M (1 + A).
+            if amplitude_changed {
+                if let Some(w) = on_sim!(&self.sim, s => s.stability_warning()) {
+                    log.warning(&w);
+                }
             }
         }
         on_sim!(&mut self.sim, s => {

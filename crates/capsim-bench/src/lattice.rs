@@ -35,7 +35,8 @@ pub struct LatticeResult {
     pub seconds_per_step: f64,
     /// Million fluid-lattice updates per second, mean over every timed step.
     pub mlups: f64,
-    /// Timed blocks of at least [`BLOCK_SECONDS`] each.
+    /// Timed blocks, each at least [`BLOCK_SECONDS`] long (or the whole timing, if that
+    /// is shorter, in quick mode).
     pub blocks: usize,
     /// Million fluid-lattice updates per second in the fastest block: the same statistic
     /// as the bandwidth's (STREAM reports the best of its trials, of about the same
@@ -56,9 +57,9 @@ pub struct LatticeResult {
     pub roofline_fraction_mean: f64,
 }
 
-/// Shortest timed block of the lattice, seconds (a STREAM trial of the bandwidth
-/// measurement moves 1 GiB, 30-70 ms on the project's machine).
-pub const BLOCK_SECONDS: f64 = 0.02;
+/// Shortest timed block of the lattice, seconds: about a STREAM trial of the bandwidth
+/// measurement (it moves 1 GiB, 27-55 ms on the project's machine).
+pub const BLOCK_SECONDS: f64 = 0.04;
 
 fn bytes_per_update<T: Real>(variant: &str) -> usize {
     let t = std::mem::size_of::<T>();

@@ -129,7 +129,7 @@ pub fn run_bench(opts: &BenchOptions) -> BenchReport {
         notes: vec![
             "MLUPS count fluid nodes only; solid nodes of the bounding box are never updated.".into(),
             "bytes_per_update = 2·19·sizeof(T) (in-place AA pattern: each population read and written once); wall-link passes are extra and included in the timing.".into(),
-            "roofline_fraction = best-block MLUPS / (best-trial triad bandwidth incl. write-allocate / bytes_per_update), both measured in this run, both the best of about a second or more of ~20-70 ms windows (STREAM's own statistic); roofline_fraction_mean uses the mean MLUPS of the whole timing instead.".into(),
+            "roofline_fraction = best-block MLUPS / (best-trial triad bandwidth incl. write-allocate / bytes_per_update), both measured in this run, both the best of 2 s of windows of about 30-55 ms (lattice blocks of >= 40 ms, STREAM trials of 1 GiB: STREAM's own statistic, the best trial); roofline_fraction_mean uses the mean MLUPS of the whole timing instead.".into(),
             "The machine is a shared VM: repeats vary by ±20-30 %; compare rows of one run only.".into(),
             "Coupled rows: non-fluid share = 1 − (fluid step alone)/(coupled step), the fluid alone on the same lattice with a force field, blocks of the three variants alternated.".into(),
         ],

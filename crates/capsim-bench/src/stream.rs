@@ -26,10 +26,12 @@ pub struct StreamResult {
 /// caches — or 2^20 in quick mode.
 pub fn measure(threads: usize, quick: bool) -> StreamResult {
     let n: usize = if quick { 1 << 20 } else { 1 << 25 };
-    // Trials per kernel: at least this many, and at least `min_seconds` of them, so that
-    // the best trial had as many chances at a quiet moment of the host as the lattice's
-    // best block (`lattice::BLOCK_SECONDS`, about 2 s of blocks per row).
-    let (reps, min_seconds) = if quick { (2, 0.0) } else { (6, 1.0) };
+    // Trials per kernel: at least this many, and at least `min_seconds` of them: the 2 s
+    // a lattice row is timed for, in trials of about a lattice block's length (a trial
+    // moves 1 GiB, 27-55 ms on the project's machine; `lattice::BLOCK_SECONDS`), so that
+    // the best trial and the best block had about as many chances at a quiet moment of
+    // the host.
+    let (reps, min_seconds) = if quick { (2, 0.0) } else { (6, 2.0) };
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()

@@ -11,8 +11,9 @@
 //! default 2) with `new_beyond_stability_limits`, and
 //! prints one markdown row per case: τ, S, M, M (1 + A), whether `CapsuleInTube::new`
 //! accepts it, and the step at which it blew up (with the first words of the message) or
-//! "stable". The pulsatile map runs each case for a time in γ̇m t (past two forcing peaks at
-//! f* = 0.5 and 5, past the first at f* = 0.05) instead of a number of steps.
+//! "stable". The pulsatile map runs each case for a time in γ̇m t instead of a number of
+//! steps: 3 (two forcing peaks at f* = 0.5, fifteen at f* = 5), or 7 at f* = 0.05 (past
+//! the first peak, at 5).
 use capsim_capsule::{
     lattice_stiffness_ratio, stiffness_number, CapsuleInTube, CapsuleParams, MarkerVelocity,
 };
@@ -191,6 +192,7 @@ fn main() {
         };
         let amplitude = if args.len() >= 6 { num(5) } else { 0.0 };
         let frequency = if args.len() == 7 { num(6) } else { 0.5 };
+        assert!(num(4) >= 1.0, "STEPS must be at least 1");
         let case = (
             num(0),
             num(1),

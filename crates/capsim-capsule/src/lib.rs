@@ -1743,7 +1743,9 @@ impl<T: Real> CapsuleInTube<T> {
                 .marker_velocity
                 .lattice_stiffness_limit(self.units.tau),
             self.units.tau,
-            if self.params.amplitude > 0.0 {
+            if self.forcing.amplitude > 0.0
+                && self.params.marker_velocity == MarkerVelocity::PostStream
+            {
                 format!(
                     "; that limit is for steady flow: here M (1 + A) = {:.1}, and pulsatile \
                      runs blew up at a forcing peak from 13 while all up to 11.3 ran \
@@ -1759,8 +1761,9 @@ impl<T: Real> CapsuleInTube<T> {
     /// A warning for a pulsatile run whose M (1 + A) is above
     /// [`PULSATILE_STIFFNESS_WARNING`] (at the present amplitude, so the FMU can ask again
     /// after a mid-run change): such runs may blow up at a forcing peak, where they stop with
-    /// the per-step message. None for steady flow, for the collision velocity (its own
-    /// limit is lower still) and below the level.
+    /// the per-step message. None for steady flow, below the level, and for the collision
+    /// velocity, whose pulsatile runs were not mapped (one run, at M (1 + A) = 6.6, ran;
+    /// docs/hard-cases.md).
     pub fn stability_warning(&self) -> Option<String> {
         let amplitude = self.forcing.amplitude;
         let peak = self.lattice_stiffness * (1.0 + amplitude);
@@ -1771,7 +1774,11 @@ impl<T: Real> CapsuleInTube<T> {
         {
             return None;
         }
-        let u_safe = self.params.lattice_velocity * (PULSATILE_STIFFNESS_WARNING / peak).sqrt();
+        // Rounded down to the four digits shown, so that following the advice clears it.
+        let u_safe =
+            (self.params.lattice_velocity * (PULSATILE_STIFFNESS_WARNING / peak).sqrt() * 1e4)
+                .floor()
+                / 1e4;
         Some(format!(
             "pulsatile run with membrane–lattice stiffness M (1 + A) = {peak:.1} \
              (M = {:.1}, A = {amplitude}): in the measured maps pulsatile runs blew up at a \

@@ -1375,13 +1375,13 @@ const PREFETCH_ENTRIES: usize = 24;
 /// Ask for the cache lines of `entries` and, with `inputs`, of the populations they read (a
 /// hint: it never changes a value).
 ///
-/// The wall pass runs a plane behind the sweep, and perf sampling put most of its time on
-/// the loads of the entry and of its inputs: the table is a stream the hardware prefetcher
-/// loses among the sweep's 19, and the inputs were no longer in L1 (paper-size tube, f32,
-/// the pass was 15 % of the step). Requested a row ahead, both are there in time. Measured
-/// with alternated `examples/blocks` runs (session 12): the table alone +8 % on two
-/// threads, the table and the inputs +8–10 % on one (and +5 % on two, where the table
-/// alone is better).
+/// The wall pass runs a plane behind the sweep, and perf sampling put most of its time (15 %
+/// of the step, paper-size tube, f32) on the loads of its inputs, which are no longer in L1;
+/// the table, a stream among the sweep's 19, presumably misses too (inferred: prefetching
+/// it alone helps). Requested a row ahead, both arrive sooner. Measured with alternated
+/// `examples/blocks` runs (session 12, docs/performance.md): the table alone +8 % in the
+/// medians on two threads; the table and the inputs +7 to +15 % on one (and a little less
+/// than the table alone on two).
 #[inline]
 fn prefetch_entries<T>(f: SyncPtr<T>, entries: &[WallEntry<T>], inputs: bool) {
     #[cfg(not(target_arch = "x86_64"))]

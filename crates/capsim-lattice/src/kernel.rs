@@ -471,7 +471,7 @@ pub(crate) unsafe fn sweep_rows<T: Real, FS: LaneForce<T>, RS: LaneRelax<T>>(
 ///
 /// `a` is f*_ī(m), `b` is f*_ī(m + c_i) and `c` is f*_i(m). Bouzidi and halfway entries use
 /// at most two of them (an unused coefficient is zero and its index points at `a`, no
-/// extra cache line); CLI uses all three (44 bytes per entry in f32).
+/// extra cache line); CLI uses all three (48 bytes per entry in f32).
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct WallEntry<T> {
     pub target: u32,
