@@ -28,10 +28,10 @@ fn old(d: f64, u: f64, mv: MarkerVelocity, ca: f64, steps: u64, amplitude: f64) 
     (d, u, mv, ca, steps, amplitude, 0.5, 0.0)
 }
 
-/// The pulsatile map of session 12 (post-stream velocity, Ca = 1.2): how the stable M
-/// depends on the amplitude and the frequency.
+/// The pulsatile map of session 12 (Ca = 1.2): how the stable M depends on the amplitude and
+/// the frequency, with the post-stream velocity and then the collision velocity.
 fn pulsatile_cases() -> Vec<Case> {
-    use MarkerVelocity::PostStream as P;
+    use MarkerVelocity::{Collision as C, PostStream as P};
     let t = |f: f64| if f < 0.1 { 7.0 } else { 3.0 };
     let case = |d: f64, u: f64, a: f64, f: f64| (d, u, P, 1.2, 0, a, f, t(f));
     vec![
@@ -56,6 +56,13 @@ fn pulsatile_cases() -> Vec<Case> {
         // f* = 5 (the flow hardly follows the forcing), A = 1.
         case(16.0, 0.03, 1.0, 5.0),
         case(16.0, 0.037, 1.0, 5.0),
+        // The collision velocity at u = 0.02 (M = 3.3, inside its steady limit 3.5).
+        (16.0, 0.02, C, 1.2, 0, 1.25, 0.5, 3.0),
+        (16.0, 0.02, C, 1.2, 0, 1.5, 0.5, 3.0),
+        (16.0, 0.02, C, 1.2, 0, 2.0, 0.5, 3.0),
+        (16.0, 0.02, C, 1.2, 0, 3.0, 0.5, 3.0),
+        (12.0, 0.02, C, 1.2, 0, 1.5, 0.5, 3.0),
+        (12.0, 0.02, C, 1.2, 0, 2.0, 0.5, 3.0),
     ]
 }
 

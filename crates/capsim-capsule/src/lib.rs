@@ -685,6 +685,14 @@ pub const LATTICE_STIFFNESS_LIMIT_COLLISION: f64 = 3.5;
 /// below 12 every pulsatile run of the two maps ran.
 pub const PULSATILE_STIFFNESS_WARNING: f64 = 12.0;
 
+/// [`PULSATILE_STIFFNESS_WARNING`] for [`MarkerVelocity::Collision`], whose velocity is a
+/// step older. Measured in session 12 at f* = 0.5 (Ca = 1.2, u = 0.02; the same map): at
+/// resolution 16 runs blew up at the first forcing peak at M (1 + A) = 7.5, 8.3, 10.0 and
+/// 13.3 (A = 1.25 to 3), at resolution 12 at 10.0; 6.6 (resolution 16, A = 1, session 11)
+/// and 8.3 (resolution 12, A = 1.5) ran. The level lies between the stable 6.6 and the
+/// first blow-up: a collision run inside its steady limit M ≤ 3.5 at A ≤ 1 is not warned.
+pub const PULSATILE_STIFFNESS_WARNING_COLLISION: f64 = 7.0;
+
 /// Membrane–lattice stiffness ratio M = K_s/(ρ c_s² h) = (1 + 2C) Gs/(ρ c_s² h) in lattice
 /// units, with K_s = (1 + 2C) Gs the Skalak membrane's area-dilation modulus, h the mean mesh
 /// edge and ρ c_s² = 1/3 the lattice fluid's elastic modulus on time scales shorter than its
@@ -716,6 +724,27 @@ impl MarkerVelocity {
                 LATTICE_STIFFNESS_LIMIT * (LATTICE_STIFFNESS_TAU / tau).max(1.0)
             }
             MarkerVelocity::Collision => LATTICE_STIFFNESS_LIMIT_COLLISION,
+        }
+    }
+
+    /// The M (1 + A) above which a pulsatile run with this marker velocity is warned, and
+    /// which the automatic lattice velocity keeps to: [`PULSATILE_STIFFNESS_WARNING`] (12)
+    /// or [`PULSATILE_STIFFNESS_WARNING_COLLISION`] (7).
+    pub fn pulsatile_stiffness_warning(self) -> f64 {
+        match self {
+            MarkerVelocity::PostStream => PULSATILE_STIFFNESS_WARNING,
+            MarkerVelocity::Collision => PULSATILE_STIFFNESS_WARNING_COLLISION,
+        }
+    }
+
+    /// Where the pulsatile maps' runs with this marker velocity began to blow up, and up to
+    /// where they all ran (M (1 + A); docs/hard-cases.md), for the messages.
+    fn pulsatile_evidence(self) -> &'static str {
+        match self {
+            MarkerVelocity::PostStream => "from M (1 + A) = 13, and every one up to 11.3 ran",
+            MarkerVelocity::Collision => {
+                "from M (1 + A) = 7.5 with the collision marker velocity, and one at 6.6 ran"
+            }
         }
     }
 }
@@ -752,8 +781,8 @@ pub struct VelocityChoice {
 /// Choose u from Mach (u (1 + A) ≤ 0.1), accuracy (u ≤ 0.02, the default),
 /// kinetic lag (ωτ ≈ 3π f* u²/Re ≤ [`KINETIC_LAG_LIMIT`]), membrane stiffness
 /// (S ≤ [`STIFFNESS_LIMIT`]), the membrane–lattice stiffness ratio
-/// (M ≤ [`MarkerVelocity::lattice_stiffness_limit`]) and, for a pulsation with the
-/// post-stream velocity, M (1 + A) ≤ [`PULSATILE_STIFFNESS_WARNING`].
+/// (M ≤ [`MarkerVelocity::lattice_stiffness_limit`]) and, for a pulsation,
+/// M (1 + A) ≤ [`MarkerVelocity::pulsatile_stiffness_warning`].
 pub fn choose_lattice_velocity(params: &CapsuleParams) -> Result<VelocityChoice, CapsuleError> {
     let a0 = params.resolution / 2.0;
     let radius = a0 / params.confinement;
@@ -783,7 +812,7 @@ pub fn choose_lattice_velocity(params: &CapsuleParams) -> Result<VelocityChoice,
             lattice_stiffness_bound(params, a0, radius, h),
         ),
     ];
-    if params.amplitude > 0.0 && params.marker_velocity == MarkerVelocity::PostStream {
+    if params.amplitude > 0.0 {
         // M grows as u²: the u at which M (1 + A) reaches the warning level.
         let m1 = lattice_stiffness_ratio(
             params.skalak_c,
@@ -794,8 +823,13 @@ pub fn choose_lattice_velocity(params: &CapsuleParams) -> Result<VelocityChoice,
             h,
         );
         limits.push((
-            "pulsation peak: M (1 + A) ≤ 12",
-            (PULSATILE_STIFFNESS_WARNING / (m1 * (1.0 + params.amplitude))).sqrt(),
+            match params.marker_velocity {
+                MarkerVelocity::PostStream => "pulsation peak: M (1 + A) ≤ 12",
+                MarkerVelocity::Collision => "pulsation peak: M (1 + A) ≤ 7 (collision)",
+            },
+            (params.marker_velocity.pulsatile_stiffness_warning()
+                / (m1 * (1.0 + params.amplitude)))
+                .sqrt(),
         ));
     }
     if params.amplitude > 0.0 && params.frequency > 0.0 {
@@ -1743,14 +1777,12 @@ impl<T: Real> CapsuleInTube<T> {
                 .marker_velocity
                 .lattice_stiffness_limit(self.units.tau),
             self.units.tau,
-            if self.forcing.amplitude > 0.0
-                && self.params.marker_velocity == MarkerVelocity::PostStream
-            {
+            if self.forcing.amplitude > 0.0 {
                 format!(
                     "; that limit is for steady flow: here M (1 + A) = {:.1}, and pulsatile \
-                     runs blew up at a forcing peak from 13 while all up to 11.3 ran \
-                     (docs/hard-cases.md)",
-                    self.lattice_stiffness * (1.0 + self.forcing.amplitude)
+                     runs blew up at a forcing peak {} (docs/hard-cases.md)",
+                    self.lattice_stiffness * (1.0 + self.forcing.amplitude),
+                    self.params.marker_velocity.pulsatile_evidence()
                 )
             } else {
                 String::new()
@@ -1758,35 +1790,28 @@ impl<T: Real> CapsuleInTube<T> {
         )
     }
 
-    /// A warning for a pulsatile run whose M (1 + A) is above
-    /// [`PULSATILE_STIFFNESS_WARNING`] (at the present amplitude, so the FMU can ask again
-    /// after a mid-run change): such runs may blow up at a forcing peak, where they stop with
-    /// the per-step message. None for steady flow, below the level, and for the collision
-    /// velocity, whose pulsatile runs were not mapped (one run, at M (1 + A) = 6.6, ran;
-    /// docs/hard-cases.md).
+    /// A warning for a pulsatile run whose M (1 + A) is above its marker velocity's
+    /// [`MarkerVelocity::pulsatile_stiffness_warning`] (at the present amplitude, so the FMU
+    /// can ask again after a mid-run change): such runs may blow up at a forcing peak, where
+    /// they stop with the per-step message. None for steady flow and below the level.
     pub fn stability_warning(&self) -> Option<String> {
         let amplitude = self.forcing.amplitude;
         let peak = self.lattice_stiffness * (1.0 + amplitude);
-        if amplitude <= 0.0
-            || self.params.marker_velocity != MarkerVelocity::PostStream
-            // The automatic velocity meets the level to round-off: not a warning.
-            || peak <= PULSATILE_STIFFNESS_WARNING * (1.0 + 1e-9)
-        {
+        let level = self.params.marker_velocity.pulsatile_stiffness_warning();
+        // The automatic velocity meets the level to round-off: not a warning.
+        if amplitude <= 0.0 || peak <= level * (1.0 + 1e-9) {
             return None;
         }
         // Rounded down to the four digits shown, so that following the advice clears it.
-        let u_safe =
-            (self.params.lattice_velocity * (PULSATILE_STIFFNESS_WARNING / peak).sqrt() * 1e4)
-                .floor()
-                / 1e4;
+        let u_safe = (self.params.lattice_velocity * (level / peak).sqrt() * 1e4).floor() / 1e4;
         Some(format!(
             "pulsatile run with membrane–lattice stiffness M (1 + A) = {peak:.1} \
              (M = {:.1}, A = {amplitude}): in the measured maps pulsatile runs blew up at a \
-             forcing peak from M (1 + A) = 13, and every one up to 11.3 ran \
-             (docs/hard-cases.md). If this run stops at a peak, lower lattice_velocity to \
-             {u_safe:.4} or less (M (1 + A) ≤ {PULSATILE_STIFFNESS_WARNING}; 0 = the \
+             forcing peak {} (docs/hard-cases.md). If this run stops at a peak, lower \
+             lattice_velocity to {u_safe:.4} or less (M (1 + A) ≤ {level}; 0 = the \
              automatic choice), or lower the amplitude",
-            self.lattice_stiffness
+            self.lattice_stiffness,
+            self.params.marker_velocity.pulsatile_evidence()
         ))
     }
 

@@ -319,3 +319,43 @@ fn a_pulsatile_run_past_the_peak_stiffness_is_warned_and_blows_up_at_the_peak() 
     );
     assert!(auto.stability_warning().is_none());
 }
+
+#[test]
+fn the_collision_velocity_is_warned_from_a_lower_pulsatile_level() {
+    // Resolution 16, u = 0.02: M = 3.3, inside the collision velocity's steady limit 3.5.
+    // At f* = 0.5, A = 1 (M (1 + A) = 6.6) it ran; A = 1.5 (8.3) blew up at the first peak
+    // (step 2100) in the session-12 map, where the post-stream velocity runs far beyond.
+    let case = |amplitude: f64, mv: MarkerVelocity| CapsuleParams {
+        amplitude,
+        frequency: 0.5,
+        ..map_case(16.0, 0.02, mv)
+    };
+    let quiet = CapsuleInTube::<f32>::new(case(1.0, MarkerVelocity::Collision)).unwrap();
+    assert!(quiet.stability_warning().is_none());
+    let mut sim = CapsuleInTube::<f32>::new(case(1.5, MarkerVelocity::Collision)).unwrap();
+    let w = sim.stability_warning().expect("warned above 7");
+    assert!(
+        w.contains("collision") && w.contains("lower lattice_velocity"),
+        "{w}"
+    );
+    // The same run with the post-stream velocity is far below its level 12.
+    let post = CapsuleInTube::<f32>::new(case(1.5, MarkerVelocity::PostStream)).unwrap();
+    assert!(post.stability_warning().is_none());
+    let stop = first_stop(&mut sim, 2600).expect("it blows up at the first peak");
+    assert!(matches!(stop, CapsuleError::Diverged { .. }), "{stop}");
+    assert_clear(&stop);
+    // The automatic velocity keeps the collision level, to round-off.
+    let choice = choose_lattice_velocity(&case(2.0, MarkerVelocity::Collision)).unwrap();
+    assert!(choice.limited_by.contains("collision"), "{choice:?}");
+    let auto = CapsuleInTube::<f32>::new(CapsuleParams {
+        lattice_velocity: choice.lattice_velocity,
+        ..case(2.0, MarkerVelocity::Collision)
+    })
+    .unwrap();
+    let m_peak = ratio_of(&auto) * 3.0;
+    assert!(
+        (m_peak - capsim_capsule::PULSATILE_STIFFNESS_WARNING_COLLISION).abs() < 1e-9 * m_peak,
+        "M (1 + A) = {m_peak}"
+    );
+    assert!(auto.stability_warning().is_none());
+}
