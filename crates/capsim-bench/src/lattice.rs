@@ -217,3 +217,44 @@ pub fn measure_all(threads: &[usize], quick: bool, bw: &[StreamResult]) -> Vec<L
     }
     out
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// One quick row: its statistics are consistent with each other, whatever the host did.
+    /// The mean time per step averages the blocks' times (plus the loop between them), so
+    /// the best block is never slower than the mean, and the two roofline fractions share
+    /// the bandwidth limit.
+    #[test]
+    fn best_block_and_mean_are_consistent() {
+        let bw = StreamResult {
+            threads: 1,
+            elements: 0,
+            copy_gb_s: 10.0,
+            triad_gb_s: 12.0,
+            triad_traffic_gb_s: 16.0,
+            update_gb_s: 12.0,
+        };
+        let r = measure_one::<f32>("t", 6.0, 12, 1, "uniform", None, 0.05, &bw);
+        assert_eq!(r.bytes_per_update, 152);
+        assert!(
+            r.steps >= 4 && r.steps.is_multiple_of(2),
+            "steps {}",
+            r.steps
+        );
+        assert!(
+            r.blocks >= 1 && r.blocks as u64 <= r.steps / 2,
+            "blocks {}",
+            r.blocks
+        );
+        assert!(r.mlups > 0.0 && r.mlups_best_block >= r.mlups, "{r:?}");
+        // 16 GB/s over 152 B per update: 105.26 MLUPS.
+        assert!((r.bandwidth_limit_mlups - 16e9 / 152.0 / 1e6).abs() < 1e-9);
+        let ratio = r.roofline_fraction / r.roofline_fraction_mean;
+        assert!(
+            (ratio - r.mlups_best_block / r.mlups).abs() < 1e-12,
+            "{r:?}"
+        );
+    }
+}
