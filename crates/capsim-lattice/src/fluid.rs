@@ -4,8 +4,8 @@ use crate::collision::Collision;
 use crate::d3q19::{mirror_y, opposite, C, Q, W};
 use crate::geometry::{Geometry, RowSpan, WallRule};
 use crate::kernel::{
-    sweep_rows, wall_pass, AxialForce, BoxDims, FieldForce, FieldForceVelocity, FieldRelax,
-    SimdLevel, SyncPtr, UniformForce, UniformRelax, WallEntry,
+    sweep_rows, wall_pass, AxialForce, BoxDims, CompactEntry, FieldForce, FieldForceVelocity,
+    FieldRelax, SimdLevel, SyncPtr, UniformForce, UniformRelax, WallEntry, WallUpdate,
 };
 use crate::real::Real;
 use rayon::prelude::*;
@@ -146,7 +146,7 @@ pub struct Fluid<T: Real> {
     /// [0]: applied after an odd step; [1]: after an even step. Both tables are in node
     /// order (the links of a node in direction order), so the links of a range of planes
     /// are one contiguous range of a table.
-    wall_tables: [Vec<WallEntry<T>>; 2],
+    wall_tables: WallTables<T>,
     /// Per plane z: index of its first row in `geom.rows` (nz + 1 entries).
     plane_rows: Vec<usize>,
     /// Per plane z: index of its first link in the wall tables (nz + 1 entries).
@@ -262,12 +262,12 @@ impl<T: Real> Fluid<T> {
             ny: geom.ny,
             nz: geom.nz,
         };
-        let wall_tables = build_wall_tables(
+        let wall_tables = WallTables::new(build_wall_tables(
             &geom,
             config.wall,
             config.collision.magic(config.tau),
             config.tau - 0.5,
-        );
+        ));
         let (plane_rows, plane_links) = plane_index(&geom);
         // One thread: one chunk (two deferred planes); more: two chunks per thread, enough
         // for balance with few chunk edges (their links are deferred).
@@ -718,7 +718,7 @@ impl<T: Real> Fluid<T> {
             rows: &self.geom.rows,
             plane_rows: &self.plane_rows,
             plane_links: &self.plane_links,
-            table: &self.wall_tables[if odd { 0 } else { 1 }],
+            table: self.wall_tables.get(if odd { 0 } else { 1 }),
             conserve: self.config.conserve_mass,
             c_dot_force: std::array::from_fn(|i| {
                 T::from_f64((0..3).map(|a| C[i][a] as f64 * body_force[a]).sum())
@@ -964,6 +964,79 @@ fn for_each_index(serial: bool, n: usize, f: impl Fn(usize) + Sync + Send) {
         (0..n).for_each(f);
     } else {
         (0..n).into_par_iter().for_each(f);
+    }
+}
+
+/// The two wall tables (after odd, after even), in the compact form
+/// ([`CompactEntry`], 28 B per link in f32 instead of 48, 40 instead of 72 in f64) when
+/// every entry has one: the Bouzidi and halfway rules with walls at rest. The table is a
+/// stream the wall pass reads once per step (10.8 MB at paper size in the wide form,
+/// against 122 MB of populations). Same values (test
+/// `compact_wall_tables_are_the_wide_ones_bit_for_bit`); alternated `examples/blocks` runs
+/// at paper size, f32: +3 to +4 % on one thread, +1 to +3 % on two (session 12).
+/// `CAPSIM_WIDE_WALLS=1` keeps the wide form, for such comparisons.
+enum WallTables<T> {
+    Wide([Vec<WallEntry<T>>; 2]),
+    Compact([Vec<CompactEntry<T>>; 2]),
+}
+
+impl<T: Real> WallTables<T> {
+    fn new(wide: [Vec<WallEntry<T>>; 2]) -> Self {
+        let compact: Option<Vec<Vec<CompactEntry<T>>>> = wide
+            .iter()
+            .map(|t| t.iter().map(CompactEntry::from_wide).collect())
+            .collect();
+        match compact {
+            Some(c) if std::env::var("CAPSIM_WIDE_WALLS").as_deref() != Ok("1") => {
+                let [odd, even]: [Vec<CompactEntry<T>>; 2] = c.try_into().expect("two tables");
+                WallTables::Compact([odd, even])
+            }
+            _ => WallTables::Wide(wide),
+        }
+    }
+
+    fn get(&self, k: usize) -> WallSlice<'_, T> {
+        match self {
+            WallTables::Wide(t) => WallSlice::Wide(&t[k]),
+            WallTables::Compact(t) => WallSlice::Compact(&t[k]),
+        }
+    }
+}
+
+/// A range of one wall table.
+enum WallSlice<'a, T> {
+    Wide(&'a [WallEntry<T>]),
+    Compact(&'a [CompactEntry<T>]),
+}
+
+impl<T> Clone for WallSlice<'_, T> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+impl<T> Copy for WallSlice<'_, T> {}
+
+impl<'a, T: Real> WallSlice<'a, T> {
+    fn len(&self) -> usize {
+        match self {
+            WallSlice::Wide(t) => t.len(),
+            WallSlice::Compact(t) => t.len(),
+        }
+    }
+
+    /// The node of entry `k`.
+    fn node(&self, k: usize) -> usize {
+        match self {
+            WallSlice::Wide(t) => t[k].node() as usize,
+            WallSlice::Compact(t) => t[k].node() as usize,
+        }
+    }
+
+    fn range(&self, r: Range<usize>) -> WallSlice<'a, T> {
+        match *self {
+            WallSlice::Wide(t) => WallSlice::Wide(&t[r]),
+            WallSlice::Compact(t) => WallSlice::Compact(&t[r]),
+        }
     }
 }
 
@@ -1383,7 +1456,7 @@ const PREFETCH_ENTRIES: usize = 24;
 /// medians on two threads; the table and the inputs +7 to +15 % on one (and a little less
 /// than the table alone on two).
 #[inline]
-fn prefetch_entries<T>(f: SyncPtr<T>, entries: &[WallEntry<T>], inputs: bool) {
+fn prefetch_entries<T: Real, E: WallUpdate<T>>(f: SyncPtr<T>, entries: &[E], inputs: bool) {
     #[cfg(not(target_arch = "x86_64"))]
     let _ = (f, entries, inputs);
     #[cfg(target_arch = "x86_64")]
@@ -1403,9 +1476,10 @@ fn prefetch_entries<T>(f: SyncPtr<T>, entries: &[WallEntry<T>], inputs: bool) {
             for e in entries {
                 // SAFETY: `_mm_prefetch` never faults; the table's indices lie inside F.
                 unsafe {
-                    _mm_prefetch::<_MM_HINT_T0>(f.0.add(e.a as usize) as *const i8);
-                    _mm_prefetch::<_MM_HINT_T0>(f.0.add(e.b as usize) as *const i8);
-                    _mm_prefetch::<_MM_HINT_T0>(f.0.add(e.c as usize) as *const i8);
+                    _mm_prefetch::<_MM_HINT_T0>(f.0.add(e.a()) as *const i8);
+                    for k in e.others() {
+                        _mm_prefetch::<_MM_HINT_T0>(f.0.add(k) as *const i8);
+                    }
                 }
             }
         }
@@ -1425,7 +1499,7 @@ struct StepCtx<'a, T: Real> {
     rows: &'a [RowSpan],
     plane_rows: &'a [usize],
     plane_links: &'a [usize],
-    table: &'a [WallEntry<T>],
+    table: WallSlice<'a, T>,
     conserve: bool,
     c_dot_force: [T; Q],
     uniform: [T; 3],
@@ -1442,13 +1516,15 @@ struct StepCtx<'a, T: Real> {
 
 impl<T: Real> StepCtx<'_, T> {
     /// Apply wall entries (with the force field if this context has one).
-    fn walls(&self, entries: &[WallEntry<T>]) {
+    fn walls(&self, entries: WallSlice<'_, T>) {
         // SAFETY: the table's indices lie inside F; see `kernel::wall_pass`.
         unsafe {
-            if self.conserve {
-                wall_pass::<T, true>(self.ptr, entries, &self.c_dot_force, self.field)
-            } else {
-                wall_pass::<T, false>(self.ptr, entries, &self.c_dot_force, self.field)
+            let (f, cdf, field) = (self.ptr, &self.c_dot_force, self.field);
+            match (entries, self.conserve) {
+                (WallSlice::Wide(e), true) => wall_pass::<T, true, _>(f, e, cdf, field),
+                (WallSlice::Wide(e), false) => wall_pass::<T, false, _>(f, e, cdf, field),
+                (WallSlice::Compact(e), true) => wall_pass::<T, true, _>(f, e, cdf, field),
+                (WallSlice::Compact(e), false) => wall_pass::<T, false, _>(f, e, cdf, field),
             }
         }
     }
@@ -1459,25 +1535,29 @@ impl<T: Real> StepCtx<'_, T> {
     fn sweep_chunk(&self, planes: Range<usize>) {
         let rows = &self.rows[self.plane_rows[planes.start]..self.plane_rows[planes.end]];
         let links = if planes.len() >= 3 {
-            &self.table[self.plane_links[planes.start + 1]..self.plane_links[planes.end - 1]]
+            self.table
+                .range(self.plane_links[planes.start + 1]..self.plane_links[planes.end - 1])
         } else {
-            &[]
+            self.table.range(0..0)
         };
         let lag = self.lag;
         let mut next = 0;
         let mut on_row = |done: usize| {
             let mut end = next;
-            while end < links.len() && links[end].node as usize + lag <= done {
+            while end < links.len() && links.node(end) + lag <= done {
                 end += 1;
             }
             if end > next {
-                self.walls(&links[next..end]);
+                self.walls(links.range(next..end));
                 next = end;
             }
             // The next row's links: their table lines (and on one thread their inputs)
             // arrive while that row is swept (docs/performance.md, session 12).
-            let ahead = &links[next..(next + PREFETCH_ENTRIES).min(links.len())];
-            prefetch_entries(self.ptr, ahead, self.prefetch_inputs);
+            let ahead = links.range(next..(next + PREFETCH_ENTRIES).min(links.len()));
+            match ahead {
+                WallSlice::Wide(e) => prefetch_entries(self.ptr, e, self.prefetch_inputs),
+                WallSlice::Compact(e) => prefetch_entries(self.ptr, e, self.prefetch_inputs),
+            }
         };
         let (simd, ptr, dims, odd) = (self.simd, self.ptr, self.dims, self.odd);
         // Seven monomorphized variants: a scene pays only for the fields it has.
@@ -1543,7 +1623,7 @@ impl<T: Real> StepCtx<'_, T> {
                 }
             }
         }
-        self.walls(&links[next..]);
+        self.walls(links.range(next..links.len()));
     }
 
     /// Sweep the chunks (in parallel on the current pool unless serial).
@@ -1557,7 +1637,10 @@ impl<T: Real> StepCtx<'_, T> {
     fn deferred(&self, planes: &[usize]) {
         for_each_index(self.serial, planes.len(), |k| {
             let z = planes[k];
-            self.walls(&self.table[self.plane_links[z]..self.plane_links[z + 1]]);
+            self.walls(
+                self.table
+                    .range(self.plane_links[z]..self.plane_links[z + 1]),
+            );
         });
     }
 }
@@ -1565,6 +1648,68 @@ impl<T: Real> StepCtx<'_, T> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The compact wall tables give the populations of the wide ones bit for bit: Bouzidi
+    /// and halfway, f32 and f64, a half tube (mirror links) and a whole one, with a force
+    /// field, over both step parities; CLI keeps the wide form.
+    #[test]
+    fn compact_wall_tables_are_the_wide_ones_bit_for_bit() {
+        fn run<T: Real>(geom: &Geometry, wall: WallRule) {
+            let config = FluidConfig {
+                tau: 3.2,
+                wall,
+                ..Default::default()
+            };
+            let make = || {
+                let mut f = Fluid::<T>::new(geom.clone(), config).unwrap();
+                local_force(&mut f, |z| (3..9).contains(&z));
+                f
+            };
+            let (mut compact, mut wide) = (make(), make());
+            assert!(
+                matches!(compact.wall_tables, WallTables::Compact(_)),
+                "{wall:?}"
+            );
+            wide.wall_tables = WallTables::Wide(build_wall_tables(
+                geom,
+                wall,
+                config.collision.magic(config.tau),
+                config.tau - 0.5,
+            ));
+            for _ in 0..7 {
+                compact.step([0.0, 0.0, 2e-5]);
+                wide.step([0.0, 0.0, 2e-5]);
+            }
+            let (a, b) = (compact.population_storage().0, wide.population_storage().0);
+            assert!(
+                a.iter()
+                    .zip(b)
+                    .all(|(x, y)| x.to_f64().to_bits() == y.to_f64().to_bits()),
+                "{wall:?} {}",
+                T::NAME
+            );
+        }
+        let whole = Geometry::tube(7.3, [0.31, 0.27], 12).unwrap();
+        let half = Geometry::tube(7.0, [0.0, 0.0], 12)
+            .unwrap()
+            .mirrored_y()
+            .unwrap();
+        for geom in [&whole, &half] {
+            for wall in [WallRule::Bouzidi, WallRule::Halfway, WallRule::BouzidiPlain] {
+                run::<f32>(geom, wall);
+                run::<f64>(geom, wall);
+            }
+        }
+        let cli = Fluid::<f32>::new(
+            whole.clone(),
+            FluidConfig {
+                wall: WallRule::Cli,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        assert!(matches!(cli.wall_tables, WallTables::Wide(_)));
+    }
 
     /// A force field that is non-zero only in the planes where `inside(z)` (a capsule's
     /// support).

@@ -494,6 +494,130 @@ pub(crate) struct WallEntry<T> {
     pub cd: T,
 }
 
+/// A wall update with two inputs, no moving-wall term and no uniform-force term:
+/// F[target] = ca·F[a] + cx·F[x] + cf·(c_i·F): the Bouzidi and halfway rules (and mirror
+/// copies) in a tube or a channel at rest, 28 bytes in f32 instead of [`WallEntry`]'s 48.
+/// The same values as the [`WallEntry`] it comes from ([`CompactEntry::from_wide`]): the
+/// terms left out are exact zeros, which change a sum only when it is itself an exact zero
+/// (and then only its sign).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct CompactEntry<T> {
+    pub target: u32,
+    pub a: u32,
+    /// The second input (`b` or `c` of the wide entry, or `a` when there is none).
+    pub x: u32,
+    /// Natural index of the fluid node m (low 27 bits) and direction i (high 5 bits).
+    pub node_dir: u32,
+    pub ca: T,
+    pub cx: T,
+    pub cf: T,
+}
+
+/// Bits of [`CompactEntry::node_dir`] that hold the node.
+const NODE_BITS: u32 = 27;
+
+impl<T: Real> CompactEntry<T> {
+    /// The compact form of `e`, if it has one (at most two inputs, no cd or cg term) and its
+    /// node fits in [`NODE_BITS`] bits.
+    pub(crate) fn from_wide(e: &WallEntry<T>) -> Option<Self> {
+        if e.cd != T::ZERO || e.cg != T::ZERO || e.node >= 1 << NODE_BITS {
+            return None;
+        }
+        let (x, cx) = match (e.cb != T::ZERO, e.cc != T::ZERO) {
+            (true, true) => return None,
+            (true, false) => (e.b, e.cb),
+            (false, true) => (e.c, e.cc),
+            (false, false) => (e.a, T::ZERO),
+        };
+        Some(Self {
+            target: e.target,
+            a: e.a,
+            x,
+            node_dir: e.node | (e.dir << NODE_BITS),
+            ca: e.ca,
+            cx,
+            cf: e.cf,
+        })
+    }
+}
+
+/// What [`wall_pass`] needs of an entry.
+pub(crate) trait WallUpdate<T: Real>: Copy {
+    /// Natural index of the fluid node m.
+    fn node(&self) -> u32;
+    /// Direction i of the incoming population.
+    fn dir(&self) -> usize;
+    /// Index of the outgoing f*_ī(m).
+    fn a(&self) -> usize;
+    /// Index of the updated population.
+    fn target(&self) -> usize;
+    /// The indices of the other inputs (repeated, or `a`, where there are fewer).
+    fn others(&self) -> [usize; 2];
+    /// The new value from `a` = F[a], the total c_i·F and the uniform c_i·G.
+    ///
+    /// Safety: the entry's indices lie inside F.
+    unsafe fn value(&self, f: *const T, a: T, cf: T, cg: T) -> T;
+}
+
+impl<T: Real> WallUpdate<T> for WallEntry<T> {
+    #[inline(always)]
+    fn node(&self) -> u32 {
+        self.node
+    }
+    #[inline(always)]
+    fn dir(&self) -> usize {
+        self.dir as usize
+    }
+    #[inline(always)]
+    fn a(&self) -> usize {
+        self.a as usize
+    }
+    #[inline(always)]
+    fn target(&self) -> usize {
+        self.target as usize
+    }
+    #[inline(always)]
+    fn others(&self) -> [usize; 2] {
+        [self.b as usize, self.c as usize]
+    }
+    #[inline(always)]
+    unsafe fn value(&self, f: *const T, a: T, cf: T, cg: T) -> T {
+        self.ca * a
+            + self.cb * *f.add(self.b as usize)
+            + self.cc * *f.add(self.c as usize)
+            + self.cd
+            + self.cf * cf
+            + self.cg * cg
+    }
+}
+
+impl<T: Real> WallUpdate<T> for CompactEntry<T> {
+    #[inline(always)]
+    fn node(&self) -> u32 {
+        self.node_dir & ((1 << NODE_BITS) - 1)
+    }
+    #[inline(always)]
+    fn dir(&self) -> usize {
+        (self.node_dir >> NODE_BITS) as usize
+    }
+    #[inline(always)]
+    fn a(&self) -> usize {
+        self.a as usize
+    }
+    #[inline(always)]
+    fn target(&self) -> usize {
+        self.target as usize
+    }
+    #[inline(always)]
+    fn others(&self) -> [usize; 2] {
+        [self.x as usize; 2]
+    }
+    #[inline(always)]
+    unsafe fn value(&self, f: *const T, a: T, cf: T, _cg: T) -> T {
+        self.ca * a + self.cx * *f.add(self.x as usize) + self.cf * cf
+    }
+}
+
 /// Apply wall entries.
 ///
 /// Streaming across a cut link removes the outgoing f*_ī(m) (the `a` input) and brings in
@@ -508,9 +632,9 @@ pub(crate) struct WallEntry<T> {
 /// Safety: indices within F; entries of one table never read a location another entry
 /// writes; all entries of one node m are in the same call.
 #[inline]
-pub(crate) unsafe fn wall_pass<T: Real, const CONSERVE: bool>(
+pub(crate) unsafe fn wall_pass<T: Real, const CONSERVE: bool, E: WallUpdate<T>>(
     f: SyncPtr<T>,
-    entries: &[WallEntry<T>],
+    entries: &[E],
     c_dot_force: &[T; Q],
     field: Option<[&[T]; 3]>,
 ) {
@@ -520,12 +644,13 @@ pub(crate) unsafe fn wall_pass<T: Real, const CONSERVE: bool>(
     let mut node = u32::MAX;
     let mut gained = T::ZERO;
     for e in entries {
-        let a = *f.add(e.a as usize);
-        let cg = c_dot_force[e.dir as usize];
+        let a = *f.add(e.a());
+        let cg = c_dot_force[e.dir()];
         let mut cf = cg;
+        let m = e.node();
         if let Some(ff) = field {
-            let c = C[e.dir as usize];
-            let n = e.node as usize;
+            let c = C[e.dir()];
+            let n = m as usize;
             for k in 0..3 {
                 if c[k] != 0 {
                     let v = ff[k][n];
@@ -533,19 +658,14 @@ pub(crate) unsafe fn wall_pass<T: Real, const CONSERVE: bool>(
                 }
             }
         }
-        let v = e.ca * a
-            + e.cb * *f.add(e.b as usize)
-            + e.cc * *f.add(e.c as usize)
-            + e.cd
-            + e.cf * cf
-            + e.cg * cg;
-        *f.add(e.target as usize) = v;
+        let v = e.value(f, a, cf, cg);
+        *f.add(e.target()) = v;
         if CONSERVE {
-            if e.node != node {
+            if m != node {
                 if node != u32::MAX {
                     *f.add(node as usize) = *f.add(node as usize) - gained;
                 }
-                node = e.node;
+                node = m;
                 gained = T::ZERO;
             }
             gained += v - a;
