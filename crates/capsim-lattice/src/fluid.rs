@@ -262,12 +262,15 @@ impl<T: Real> Fluid<T> {
             ny: geom.ny,
             nz: geom.nz,
         };
-        let wall_tables = WallTables::new(build_wall_tables(
-            &geom,
-            config.wall,
-            config.collision.magic(config.tau),
-            config.tau - 0.5,
-        ));
+        let wall_tables = WallTables::new(
+            build_wall_tables(
+                &geom,
+                config.wall,
+                config.collision.magic(config.tau),
+                config.tau - 0.5,
+            ),
+            std::env::var("CAPSIM_WIDE_WALLS").as_deref() == Ok("1"),
+        );
         let (plane_rows, plane_links) = plane_index(&geom);
         // One thread: one chunk (two deferred planes); more: two chunks per thread, enough
         // for balance with few chunk edges (their links are deferred).
@@ -969,11 +972,13 @@ fn for_each_index(serial: bool, n: usize, f: impl Fn(usize) + Sync + Send) {
 
 /// The two wall tables (after odd, after even), in the compact form
 /// ([`CompactEntry`], 28 B per link in f32 instead of 48, 40 instead of 72 in f64) when
-/// every entry has one: the Bouzidi and halfway rules with walls at rest. The table is a
-/// stream the wall pass reads once per step (10.8 MB at paper size in the wide form,
-/// against 122 MB of populations). Same values (test
+/// every entry has one: the Bouzidi and halfway rules with walls at rest, on a box of fewer
+/// than 2^27 nodes (a larger box keeps the wide form). The table is a stream the wall pass
+/// reads once per step (10.8 MB at paper size in the wide form, against 122 MB of
+/// population traffic). Same values (test
 /// `compact_wall_tables_are_the_wide_ones_bit_for_bit`); alternated `examples/blocks` runs
-/// at paper size, f32: +3 to +4 % on one thread, +1 to +3 % on two (session 12).
+/// at paper size, f32: about +4 % on one thread, within the host's swings on two
+/// (session 12, docs/performance.md).
 /// `CAPSIM_WIDE_WALLS=1` keeps the wide form, for such comparisons.
 enum WallTables<T> {
     Wide([Vec<WallEntry<T>>; 2]),
@@ -981,13 +986,17 @@ enum WallTables<T> {
 }
 
 impl<T: Real> WallTables<T> {
-    fn new(wide: [Vec<WallEntry<T>>; 2]) -> Self {
+    /// The compact form of `wide` if every entry has one and `keep_wide` is false.
+    fn new(wide: [Vec<WallEntry<T>>; 2], keep_wide: bool) -> Self {
+        if keep_wide {
+            return WallTables::Wide(wide);
+        }
         let compact: Option<Vec<Vec<CompactEntry<T>>>> = wide
             .iter()
             .map(|t| t.iter().map(CompactEntry::from_wide).collect())
             .collect();
         match compact {
-            Some(c) if std::env::var("CAPSIM_WIDE_WALLS").as_deref() != Ok("1") => {
+            Some(c) => {
                 let [odd, even]: [Vec<CompactEntry<T>>; 2] = c.try_into().expect("two tables");
                 WallTables::Compact([odd, even])
             }
@@ -1654,10 +1663,12 @@ mod tests {
     /// field, over both step parities; CLI keeps the wide form.
     #[test]
     fn compact_wall_tables_are_the_wide_ones_bit_for_bit() {
-        fn run<T: Real>(geom: &Geometry, wall: WallRule) {
+        fn run<T: Real>(geom: &Geometry, wall: WallRule, threads: usize, conserve_mass: bool) {
             let config = FluidConfig {
                 tau: 3.2,
                 wall,
+                threads,
+                conserve_mass,
                 ..Default::default()
             };
             let make = || {
@@ -1666,16 +1677,21 @@ mod tests {
                 f
             };
             let (mut compact, mut wide) = (make(), make());
+            let tables = || {
+                build_wall_tables::<T>(
+                    geom,
+                    wall,
+                    config.collision.magic(config.tau),
+                    config.tau - 0.5,
+                )
+            };
+            // Set here, whatever CAPSIM_WIDE_WALLS says.
+            compact.wall_tables = WallTables::new(tables(), false);
             assert!(
                 matches!(compact.wall_tables, WallTables::Compact(_)),
                 "{wall:?}"
             );
-            wide.wall_tables = WallTables::Wide(build_wall_tables(
-                geom,
-                wall,
-                config.collision.magic(config.tau),
-                config.tau - 0.5,
-            ));
+            wide.wall_tables = WallTables::new(tables(), true);
             for _ in 0..7 {
                 compact.step([0.0, 0.0, 2e-5]);
                 wide.step([0.0, 0.0, 2e-5]);
@@ -1696,19 +1712,16 @@ mod tests {
             .unwrap();
         for geom in [&whole, &half] {
             for wall in [WallRule::Bouzidi, WallRule::Halfway, WallRule::BouzidiPlain] {
-                run::<f32>(geom, wall);
-                run::<f64>(geom, wall);
+                run::<f32>(geom, wall, 1, true);
+                run::<f64>(geom, wall, 1, true);
             }
+            // Several chunks (deferred edge planes) and no mass correction.
+            run::<f32>(geom, WallRule::Bouzidi, 2, true);
+            run::<f32>(geom, WallRule::Bouzidi, 1, false);
         }
-        let cli = Fluid::<f32>::new(
-            whole.clone(),
-            FluidConfig {
-                wall: WallRule::Cli,
-                ..Default::default()
-            },
-        )
-        .unwrap();
-        assert!(matches!(cli.wall_tables, WallTables::Wide(_)));
+        // CLI keeps the wide form (its entries have three inputs).
+        let cli = build_wall_tables::<f32>(&whole, WallRule::Cli, 3.0 / 16.0, 2.7);
+        assert!(matches!(WallTables::new(cli, false), WallTables::Wide(_)));
     }
 
     /// A force field that is non-zero only in the planes where `inside(z)` (a capsule's
