@@ -737,6 +737,22 @@ impl MarkerVelocity {
         }
     }
 
+    /// The steady limit in words, for the automatic choice and the refusal.
+    fn lattice_stiffness_rule(self) -> &'static str {
+        match self {
+            MarkerVelocity::PostStream => "membrane–lattice stiffness M ≤ 15 max(1, 18.5/τ)",
+            MarkerVelocity::Collision => "membrane–lattice stiffness M ≤ 3.5 (collision)",
+        }
+    }
+
+    /// The pulsatile level in words, for the automatic choice.
+    fn pulsatile_rule(self) -> &'static str {
+        match self {
+            MarkerVelocity::PostStream => "pulsation peak: M (1 + A) ≤ 12",
+            MarkerVelocity::Collision => "pulsation peak: M (1 + A) ≤ 7 (collision)",
+        }
+    }
+
     /// Where the pulsatile maps' runs with this marker velocity began to blow up, and up to
     /// where they all ran (M (1 + A); docs/hard-cases.md), for the messages.
     fn pulsatile_evidence(self) -> &'static str {
@@ -805,10 +821,7 @@ pub fn choose_lattice_velocity(params: &CapsuleParams) -> Result<VelocityChoice,
                 / stiffness_number(params.skalak_c, params.capillary, 1.0, a0, radius, h),
         ),
         (
-            match params.marker_velocity {
-                MarkerVelocity::PostStream => "membrane–lattice stiffness M ≤ 15 max(1, 18.5/τ)",
-                MarkerVelocity::Collision => "membrane–lattice stiffness M ≤ 3.5 (collision)",
-            },
+            params.marker_velocity.lattice_stiffness_rule(),
             lattice_stiffness_bound(params, a0, radius, h),
         ),
     ];
@@ -823,10 +836,7 @@ pub fn choose_lattice_velocity(params: &CapsuleParams) -> Result<VelocityChoice,
             h,
         );
         limits.push((
-            match params.marker_velocity {
-                MarkerVelocity::PostStream => "pulsation peak: M (1 + A) ≤ 12",
-                MarkerVelocity::Collision => "pulsation peak: M (1 + A) ≤ 7 (collision)",
-            },
+            params.marker_velocity.pulsatile_rule(),
             (params.marker_velocity.pulsatile_stiffness_warning()
                 / (m1 * (1.0 + params.amplitude)))
                 .sqrt(),
@@ -1365,12 +1375,13 @@ impl<T: Real> CapsuleInTube<T> {
                 what: format!(
                     "membrane–lattice stiffness M = (1+2C) Gs/(ρ c_s² h) = S (τ − 1/2) = \
                      {ratio:.2} is above its limit {ratio_limit:.2} at τ = {:.2} with \
-                     marker_velocity = {}",
+                     marker_velocity = {}: {}",
                     units.tau,
                     match params.marker_velocity {
-                        MarkerVelocity::PostStream => "post-stream (limit 15 max(1, 18.5/τ))",
-                        MarkerVelocity::Collision => "collision (limit 3.5)",
-                    }
+                        MarkerVelocity::PostStream => "post-stream",
+                        MarkerVelocity::Collision => "collision",
+                    },
+                    params.marker_velocity.lattice_stiffness_rule()
                 ),
                 advice: match params.marker_velocity {
                     MarkerVelocity::PostStream => {

@@ -301,21 +301,36 @@ fn a_pulsatile_run_past_the_peak_stiffness_is_warned_and_blows_up_at_the_peak() 
     // The automatic velocity keeps M (1 + A) to the warning level: at A = 4 it is the
     // binding limit (u = 0.017 against Mach's 0.02), met to round-off (a square root of a
     // few f64 products; 1e-9 relative catches any wrong factor).
-    let choice = choose_lattice_velocity(&CapsuleParams {
-        amplitude: 4.0,
-        ..case(0.0)
-    })
-    .unwrap();
-    assert!(choice.limited_by.contains("pulsation peak"), "{choice:?}");
+    assert_automatic_velocity_meets_the_pulsatile_level(
+        CapsuleParams {
+            amplitude: 4.0,
+            ..case(0.0)
+        },
+        "pulsation peak: M (1 + A) ≤ 12",
+    );
+    assert_eq!(
+        MarkerVelocity::PostStream.pulsatile_stiffness_warning(),
+        capsim_capsule::PULSATILE_STIFFNESS_WARNING
+    );
+}
+
+/// The automatic lattice velocity of `params` (a pulsation) is bound by the pulsatile
+/// level (its limit's name contains `limit`) and meets it to round-off: a square root of a
+/// few f64 products, so 1e-9 relative catches any wrong factor; the run it gives is not
+/// warned.
+fn assert_automatic_velocity_meets_the_pulsatile_level(params: CapsuleParams, limit: &str) {
+    let choice = choose_lattice_velocity(&params).unwrap();
+    assert!(choice.limited_by.contains(limit), "{choice:?}");
     let auto = CapsuleInTube::<f32>::new(CapsuleParams {
-        amplitude: 4.0,
-        ..case(choice.lattice_velocity)
+        lattice_velocity: choice.lattice_velocity,
+        ..params
     })
     .unwrap();
-    let m_peak = ratio_of(&auto) * 5.0;
+    let m_peak = ratio_of(&auto) * (1.0 + params.amplitude);
+    let level = params.marker_velocity.pulsatile_stiffness_warning();
     assert!(
-        (m_peak - capsim_capsule::PULSATILE_STIFFNESS_WARNING).abs() < 1e-9 * m_peak,
-        "M (1 + A) = {m_peak}"
+        (m_peak - level).abs() < 1e-9 * m_peak,
+        "M (1 + A) = {m_peak} against {level}"
     );
     assert!(auto.stability_warning().is_none());
 }
@@ -345,17 +360,12 @@ fn the_collision_velocity_is_warned_from_a_lower_pulsatile_level() {
     assert!(matches!(stop, CapsuleError::Diverged { .. }), "{stop}");
     assert_clear(&stop);
     // The automatic velocity keeps the collision level, to round-off.
-    let choice = choose_lattice_velocity(&case(2.0, MarkerVelocity::Collision)).unwrap();
-    assert!(choice.limited_by.contains("collision"), "{choice:?}");
-    let auto = CapsuleInTube::<f32>::new(CapsuleParams {
-        lattice_velocity: choice.lattice_velocity,
-        ..case(2.0, MarkerVelocity::Collision)
-    })
-    .unwrap();
-    let m_peak = ratio_of(&auto) * 3.0;
-    assert!(
-        (m_peak - capsim_capsule::PULSATILE_STIFFNESS_WARNING_COLLISION).abs() < 1e-9 * m_peak,
-        "M (1 + A) = {m_peak}"
+    assert_automatic_velocity_meets_the_pulsatile_level(
+        case(2.0, MarkerVelocity::Collision),
+        "pulsation peak: M (1 + A) ≤ 7 (collision)",
     );
-    assert!(auto.stability_warning().is_none());
+    assert_eq!(
+        MarkerVelocity::Collision.pulsatile_stiffness_warning(),
+        capsim_capsule::PULSATILE_STIFFNESS_WARNING_COLLISION
+    );
 }
