@@ -21,11 +21,17 @@ fn main() {
         resolution: d,
         r0_over_r: 0.45,
         threads,
+        check_interval: std::env::var("CHECK").map_or(50, |v| v.parse().expect("CHECK")),
         ..Default::default()
     })
     .expect("scene");
+    let t = std::time::Instant::now();
     for _ in 0..steps * rounds {
         sim.step().expect("step");
     }
-    println!("{}", capsim_bench::ab::split_phases(&sim.phase_times()));
+    let wall_ms = 1e3 * t.elapsed().as_secs_f64() / (steps * rounds) as f64;
+    println!(
+        "{}; whole step {wall_ms:.2} ms",
+        capsim_bench::ab::split_phases(&sim.phase_times())
+    );
 }

@@ -241,7 +241,9 @@ impl MirrorMarkers {
     /// marker at y ≥ j reaches the rows ≥ j − 1 (support half-width ≤ 2), so the fold adds
     /// M g of row j − 1 to row j + 1 and of row j to itself, and clears row j − 1 (the lattice
     /// never reads it). Every node the fold writes was written by the spread (a marker that
-    /// reaches (x, j − 1, z) reaches (x, j + 1, z)), so [`clear_spread`] still zeroes it.
+    /// reaches (x, j − 1, z) reaches (x, j + 1, z)), so [`clear_spread`] still zeroes it. The
+    /// fold visits only the x and z ranges of the support (session 13: the whole x–z face,
+    /// 13 000 columns at d0 = 32, cost about as much as the spreading itself).
     fn spread<T: Real>(
         &mut self,
         field: &mut [Vec<T>; 3],
@@ -269,8 +271,15 @@ impl MirrorMarkers {
         )?;
         let j = self.plane as usize;
         let [fx, fy, fz] = field;
-        for z in 0..geom.nz {
-            for x in 0..geom.nx {
+        // Only where the spread wrote: the x and z ranges of the moving markers' support
+        // (z may wrap around the period; the whole axis where the support spans it).
+        let range = |axis: usize, n: usize| {
+            support_range(ibm.kernel, geom, &self.positions, axis).unwrap_or((0, n))
+        };
+        let (x0, xn) = range(0, geom.nx);
+        let (z0, zn) = range(2, geom.nz);
+        for z in (z0..z0 + zn).map(|z| z % geom.nz) {
+            for x in x0..(x0 + xn).min(geom.nx) {
                 let below = geom.index(x, j - 1, z);
                 let on = geom.index(x, j, z);
                 let above = geom.index(x, j + 1, z);

@@ -123,7 +123,12 @@ impl FieldStats {
     /// Adds one node of density `rho` and velocity `u`.
     #[inline]
     pub fn add_node(&mut self, rho: f64, u: [f64; 3]) {
-        let sp = (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt();
+        self.add_node_speed(rho, (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt());
+    }
+
+    /// Adds one node of density `rho` and speed `sp` = |u|.
+    #[inline]
+    pub fn add_node_speed(&mut self, rho: f64, sp: f64) {
         self.finite &= rho.is_finite() && sp.is_finite();
         self.max_speed = self.max_speed.max(sp);
         self.min_density = self.min_density.min(rho);
@@ -814,33 +819,29 @@ impl<T: Real> Fluid<T> {
         // `density_velocity` in the same order, so the statistics are those of the
         // node-by-node pass bit for bit (test `stats_match_the_node_by_node_pass`), without
         // its 19 scattered loads per node.
+        let simd = self.simd;
         let row_stats = |row: &RowSpan| {
             let mut s = id;
             let mut x0 = row.x0;
             while x0 < row.x1 {
                 let len = (row.x1 - x0).min(STATS_CHUNK);
                 let n0 = geom.index(x0, row.y, row.z);
-                let mut sums = [[0.0f64; 4]; STATS_CHUNK];
-                for i in 0..Q {
-                    let base = if odd {
+                let mut sums = [[0.0f64; STATS_CHUNK]; 4];
+                let bases: [usize; Q] = std::array::from_fn(|i| {
+                    if odd {
                         opposite(i) * slot + geom.neighbor_xyz(x0, row.y, row.z, i, -1)
                     } else {
                         i * slot + n0
-                    };
-                    let c = [C[i][0] as f64, C[i][1] as f64, C[i][2] as f64];
-                    for (sum, &g) in sums[..len].iter_mut().zip(&f[base..base + len]) {
-                        let g = g.to_f64();
-                        sum[0] += g;
-                        for a in 0..3 {
-                            sum[1 + a] += c[a] * g;
-                        }
                     }
-                }
-                for (k, sum) in sums[..len].iter().enumerate() {
-                    let force = self.total_force(n0 + k, force);
-                    let rho = 1.0 + sum[0];
-                    let u = std::array::from_fn(|a| (sum[1 + a] + 0.5 * force[a]) / rho);
-                    s.add_node(rho, u);
+                });
+                let field = self.force_field.as_ref().map(|ff| {
+                    let [fx, fy, fz] = ff.each_ref().map(|v| &v[n0..n0 + len]);
+                    [fx, fy, fz]
+                });
+                stats_chunk(simd, f, &bases, len, field, force, &mut sums);
+                let [rho, speed, ..] = &sums;
+                for k in 0..len {
+                    s.add_node_speed(rho[k], speed[k]);
                 }
                 x0 += len;
             }
@@ -1449,6 +1450,122 @@ fn plane_index(geom: &Geometry) -> (Vec<usize>, Vec<usize>) {
 
 /// Nodes per chunk of a row in [`Fluid::stats`] (the partial sums live on the stack).
 const STATS_CHUNK: usize = 64;
+
+/// Density and speed of one chunk of `len` ≤ [`STATS_CHUNK`] consecutive nodes, population
+/// i read from `f[bases[i]..bases[i] + len]`, the force field (if any) from `field[a][k]`:
+/// on return `sums[0][k]` = ρ = 1 + Σ_i g_i and `sums[1][k]` = |u|, u = (Σ_i c_i g_i +
+/// F/2)/ρ, in f64 with the sums over i = 0..19 in order.
+///
+/// One pass per population and per non-zero component, each a loop over the nodes that
+/// vectorizes (structure of arrays), then ρ and |u| lane by lane. Session 13: the stats of
+/// the d0 = 32 half tube (407 360 nodes, two threads) fell from 5.8–6.0 ms to 3.4–3.5 ms with
+/// the sums alone (`examples/stats`); the array-of-structures form multiplied by every c_ia,
+/// zeros included, and divided node by node. The terms with c_ia = 0 are left out and
+/// c_ia = ±1 is an add or a subtract: the same values as `collision::moments` and
+/// `density_velocity` bit for bit (0·g is an exact zero, which changes no sum, and c·g = ±g
+/// exactly), except for the sign of an exact zero sum.
+#[inline(always)]
+fn stats_chunk_impl<T: Real>(
+    f: &[T],
+    bases: &[usize; Q],
+    len: usize,
+    field: Option<[&[T]; 3]>,
+    uniform: [f64; 3],
+    sums: &mut [[f64; STATS_CHUNK]; 4],
+) {
+    let [rho, jx, jy, jz] = sums;
+    for i in 0..Q {
+        let g = &f[bases[i]..bases[i] + len];
+        for (s, &v) in rho[..len].iter_mut().zip(g) {
+            *s += v.to_f64();
+        }
+        for (a, j) in [&mut *jx, &mut *jy, &mut *jz].into_iter().enumerate() {
+            match C[i][a] {
+                1 => {
+                    for (s, &v) in j[..len].iter_mut().zip(g) {
+                        *s += v.to_f64();
+                    }
+                }
+                -1 => {
+                    for (s, &v) in j[..len].iter_mut().zip(g) {
+                        *s -= v.to_f64();
+                    }
+                }
+                _ => {}
+            }
+        }
+    }
+    // ρ and |u| = |(j + F/2)/ρ| per node, as `density_velocity` and `FieldStats::add_node`
+    // compute them (same operations, same order), into sums[0] and sums[1].
+    for k in 0..len {
+        let force = match field {
+            None => uniform,
+            Some(ff) => std::array::from_fn(|a| uniform[a] + ff[a][k].to_f64()),
+        };
+        let r = 1.0 + rho[k];
+        let u = [
+            (jx[k] + 0.5 * force[0]) / r,
+            (jy[k] + 0.5 * force[1]) / r,
+            (jz[k] + 0.5 * force[2]) / r,
+        ];
+        rho[k] = r;
+        jx[k] = (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt();
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vl,avx512dq,avx512bw,avx2")]
+unsafe fn stats_chunk_avx512<T: Real>(
+    f: &[T],
+    bases: &[usize; Q],
+    len: usize,
+    field: Option<[&[T]; 3]>,
+    uniform: [f64; 3],
+    sums: &mut [[f64; STATS_CHUNK]; 4],
+) {
+    stats_chunk_impl(f, bases, len, field, uniform, sums)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn stats_chunk_avx2<T: Real>(
+    f: &[T],
+    bases: &[usize; Q],
+    len: usize,
+    field: Option<[&[T]; 3]>,
+    uniform: [f64; 3],
+    sums: &mut [[f64; STATS_CHUNK]; 4],
+) {
+    stats_chunk_impl(f, bases, len, field, uniform, sums)
+}
+
+/// [`stats_chunk_impl`] compiled for `simd`.
+fn stats_chunk<T: Real>(
+    simd: SimdLevel,
+    f: &[T],
+    bases: &[usize; Q],
+    len: usize,
+    field: Option<[&[T]; 3]>,
+    uniform: [f64; 3],
+    sums: &mut [[f64; STATS_CHUNK]; 4],
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        // SAFETY: the lattice's SimdLevel is at most what the CPU supports (detected;
+        // CAPSIM_SIMD can only lower it).
+        match simd {
+            SimdLevel::Avx512 => {
+                return unsafe { stats_chunk_avx512(f, bases, len, field, uniform, sums) }
+            }
+            SimdLevel::Avx2 => {
+                return unsafe { stats_chunk_avx2(f, bases, len, field, uniform, sums) }
+            }
+            SimdLevel::Baseline => {}
+        }
+    }
+    let _ = simd;
+    stats_chunk_impl(f, bases, len, field, uniform, sums)
+}
 
 /// Wall entries requested ahead of the wall pass, about one row's links (a row of the
 /// paper-size tube has ~17 cut links).
