@@ -94,10 +94,7 @@ fn main() {
     for k in 1..=8 {
         for _ in 0..every {
             fluid.step([0.0; 3]);
-            let src = FluidVelocity {
-                fluid: &fluid,
-                uniform_force: [0.0; 3],
-            };
+            let src = FluidVelocity::new(&fluid, [0.0; 3]);
             advect_markers(
                 &mut x,
                 &mut scratch,

@@ -425,15 +425,20 @@ pub fn couple_after_fluid_step<T: Real>(
 /// step's collision where the fluid stores it ([`MarkerVelocity::Collision`]), else the
 /// moments of the new populations ([`MarkerVelocity::PostStream`]); on a half domain
 /// (`Symmetry::MirrorY`) its mirror image below the plane.
-fn whole_tube_velocity<T: Real>(
-    fluid: &Fluid<T>,
+///
+/// `force_field` is the fluid's per-node force field, passed apart because a split step lends
+/// it out of the fluid during its concurrent phase ([`Overlap::concurrent`]).
+fn whole_tube_velocity<'a, T: Real>(
+    fluid: &'a Fluid<T>,
     uniform_force: [f64; 3],
-) -> MirrorVelocity<'_, CouplingVelocity<'_, T>> {
+    force_field: Option<&'a [Vec<T>; 3]>,
+) -> MirrorVelocity<'a, CouplingVelocity<'a, T>> {
     let inner = match CollisionVelocity::new(fluid) {
         Some(c) => CouplingVelocity::Collision(c),
         None => CouplingVelocity::PostStream(FluidVelocity {
             fluid,
             uniform_force,
+            force_field,
         }),
     };
     MirrorVelocity {
@@ -524,7 +529,7 @@ fn couple_on_this_thread<T: Real>(
     times: &mut PhaseTimes,
 ) -> Result<(), CapsuleError> {
     let t0 = std::time::Instant::now();
-    let source = whole_tube_velocity(&*fluid, uniform_force);
+    let source = whole_tube_velocity(&*fluid, uniform_force, fluid.force_field());
     let (positions, scratch) = state.moving(true);
     advect_markers(positions, scratch, &source, geom, ibm, 1.0, integrator)?;
     source.inner.check()?;
@@ -580,11 +585,19 @@ fn forces_and_spread<T: Real>(
 }
 
 /// The coupling of one split step (`Fluid::step_overlapped`): the node velocities of the
-/// capsule's support are evaluated as soon as the planes around it are swept
-/// ([`prepare_advection`]); the markers then move, the membrane forces are computed and
-/// spread ([`advect_prepared`], [`forces_and_spread`]) while the other planes are swept.
-/// The same operations as [`couple_after_fluid_step`] on the same values, so the run is
-/// bit-identical to the plain step.
+/// capsule's support are evaluated ([`prepare_advection`]), the markers move, the membrane
+/// forces are computed and spread ([`advect_prepared`], [`forces_and_spread`]) while the
+/// other planes are swept. The same operations as [`couple_after_fluid_step`] on the same
+/// values, so the run is bit-identical to the plain step.
+///
+/// Where the node evaluation runs (`evaluate_beside`): with a thread pool, on the coupling's
+/// thread beside the sweep (session 13). Its nodes, the interior of the held planes, are
+/// final after the held sweep and nothing writes them meanwhile; evaluated between the two
+/// sweeps, both threads would wait for it (0.33–0.38 ms of a 3.7–3.9 ms step at d0 = 32),
+/// while beside the sweep it costs the sweep only the bandwidth one thread leaves unused.
+/// With one thread the phases run in sequence and the evaluation stays right after the held
+/// sweep, whose planes are then still in cache (session 8). `CAPSIM_NODE_EVAL=held` keeps
+/// it there on any thread count, for comparisons.
 struct SplitCoupling<'a, 'b> {
     state: CoupledState<'b>,
     membrane: &'a Membrane,
@@ -595,12 +608,14 @@ struct SplitCoupling<'a, 'b> {
     repulsion: Option<&'a WallRepulsion>,
     times: PhaseTimes,
     result: Result<(), CapsuleError>,
+    evaluate_beside: bool,
 }
 
-impl<T: Real> Overlap<T> for SplitCoupling<'_, '_> {
-    fn after_held(&mut self, fluid: &Fluid<T>) {
+impl SplitCoupling<'_, '_> {
+    /// Phase 2a: the node velocities of the support into the scratch's cache.
+    fn evaluate<T: Real>(&mut self, fluid: &Fluid<T>, force_field: Option<&[Vec<T>; 3]>) {
         let t0 = std::time::Instant::now();
-        let source = whole_tube_velocity(fluid, self.uniform_force);
+        let source = whole_tube_velocity(fluid, self.uniform_force, force_field);
         let (positions, scratch) = self.state.moving(true);
         let prepared = prepare_advection(positions, scratch, &source, self.geom, self.ibm);
         if let Err(e) = prepared.and_then(|_| source.inner.check()) {
@@ -608,13 +623,24 @@ impl<T: Real> Overlap<T> for SplitCoupling<'_, '_> {
         }
         self.times.interpolate_move += t0.elapsed().as_secs_f64();
     }
+}
 
-    fn concurrent(&mut self, field: Option<&mut [Vec<T>; 3]>) {
+impl<T: Real> Overlap<T> for SplitCoupling<'_, '_> {
+    fn after_held(&mut self, fluid: &Fluid<T>) {
+        if !self.evaluate_beside {
+            self.evaluate(fluid, fluid.force_field());
+        }
+    }
+
+    fn concurrent(&mut self, fluid: &Fluid<T>, field: Option<&mut [Vec<T>; 3]>) {
+        if self.evaluate_beside && self.result.is_ok() {
+            self.evaluate(fluid, field.as_deref());
+        }
         if self.result.is_err() {
             return;
         }
         let t0 = std::time::Instant::now();
-        // The moving markers as `after_held` gathered them (nothing moved since).
+        // The moving markers as `evaluate` gathered them (nothing moved since).
         let (positions, scratch) = self.state.moving(false);
         let moved = advect_prepared(
             positions,
@@ -644,6 +670,13 @@ impl<T: Real> Overlap<T> for SplitCoupling<'_, '_> {
             ),
         };
     }
+}
+
+/// Whether a split step with a thread pool evaluates the node velocities beside the sweep
+/// ([`SplitCoupling`]; default yes, `CAPSIM_NODE_EVAL=held` between the sweeps). Read once.
+fn evaluate_beside_sweep() -> bool {
+    static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *ON.get_or_init(|| std::env::var("CAPSIM_NODE_EVAL").map_or(true, |v| v != "held"))
 }
 
 /// Whether capsule runs split the step to overlap the coupling with the fluid sweep
@@ -1637,6 +1670,7 @@ impl<T: Real> CapsuleInTube<T> {
                 repulsion: Some(&repulsion),
                 times: PhaseTimes::default(),
                 result: Ok(()),
+                evaluate_beside: self.fluid.thread_pool().is_some() && evaluate_beside_sweep(),
             };
             let t = self.fluid.step_overlapped(force, held, &mut work);
             let w = work.times;

@@ -50,10 +50,7 @@ fn main() {
         fluid.step(body);
         pool.install(|| {
             let t0 = Instant::now();
-            let src = FluidVelocity {
-                fluid: &fluid,
-                uniform_force: body,
-            };
+            let src = FluidVelocity::new(&fluid, body);
             advect_markers(
                 &mut pos,
                 &mut s,

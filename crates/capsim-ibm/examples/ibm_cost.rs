@@ -66,19 +66,13 @@ fn table() {
             t.elapsed().as_secs_f64() / reps as f64 * 1e6
         };
         let t_int = time(&mut || {
-            let src = FluidVelocity {
-                fluid: &fluid,
-                uniform_force: [0.0; 3],
-            };
+            let src = FluidVelocity::new(&fluid, [0.0; 3]);
             interpolate(&mut u, &mut s, &src, &pos, &g, &params).unwrap();
         });
         let mut t_adv = [0.0; 2];
         for (t, integ) in t_adv.iter_mut().zip([Integrator::Euler, Integrator::Rk4]) {
             *t = time(&mut || {
-                let src = FluidVelocity {
-                    fluid: &fluid,
-                    uniform_force: [0.0; 3],
-                };
+                let src = FluidVelocity::new(&fluid, [0.0; 3]);
                 let mut x = pos.clone();
                 advect_markers(&mut x, &mut s, &src, &g, &params, 1.0, integ).unwrap();
             });

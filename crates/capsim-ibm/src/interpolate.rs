@@ -95,13 +95,39 @@ pub struct FluidVelocity<'a, T: Real> {
     pub fluid: &'a Fluid<T>,
     /// The uniform body-force density acting at this time (lattice units).
     pub uniform_force: [f64; 3],
+    /// The per-node force field whose F/2 the velocity includes: the fluid's own
+    /// ([`FluidVelocity::new`]), or the one lent out of it while the fluid sweeps its other
+    /// planes (`capsim_lattice::Overlap::concurrent`). `None`: no field.
+    pub force_field: Option<&'a [Vec<T>; 3]>,
+}
+
+impl<'a, T: Real> FluidVelocity<'a, T> {
+    /// The velocity of `fluid` with its own force field and the uniform force `uniform_force`.
+    pub fn new(fluid: &'a Fluid<T>, uniform_force: [f64; 3]) -> Self {
+        Self {
+            fluid,
+            uniform_force,
+            force_field: fluid.force_field(),
+        }
+    }
+
+    /// The total force density at node `n`: the uniform force plus the field's value there.
+    #[inline]
+    pub(crate) fn total_force(&self, n: usize) -> [f64; 3] {
+        let g = self.uniform_force;
+        match self.force_field {
+            None => g,
+            Some(ff) => std::array::from_fn(|a| g[a] + ff[a][n].to_f64()),
+        }
+    }
 }
 
 impl<T: Real> VelocitySource for FluidVelocity<'_, T> {
+    /// One node, from [`Fluid::populations`]: only where nothing writes the fluid meanwhile
+    /// (the split step's concurrent phase takes [`VelocitySource::velocity_runs`]).
     #[inline]
     fn velocity(&self, n: usize) -> [f64; 3] {
-        let f = self.fluid.total_force(n, self.uniform_force);
-        self.fluid.density_velocity(n, f).1
+        self.fluid.density_velocity(n, self.total_force(n)).1
     }
 
     fn velocity_runs(&self, runs: &[NodeRun], out: &mut [[f64; 4]]) {

@@ -31,17 +31,20 @@ use crate::interpolate::{FluidVelocity, NodeRun};
 /// Most runs per call (the caller batches a plane's runs; the bases live on the stack).
 pub(crate) const RUN_BATCH: usize = 256;
 
-/// Hint that `f[k]` will be read soon (no effect on the values; out-of-range `k` is ignored).
+/// Hint that `f[k]` (of `len` values at `f`) will be read soon (no effect on the values;
+/// out-of-range `k` is ignored).
 #[inline(always)]
-fn prefetch<T>(f: &[T], k: usize) {
+fn prefetch<T>(f: *const T, len: usize, k: usize) {
     #[cfg(target_arch = "x86_64")]
-    if k < f.len() {
-        // SAFETY: `_mm_prefetch` never faults, and the pointer is inside `f`.
+    if k < len {
+        // SAFETY: `_mm_prefetch` never faults, and the pointer is inside the storage.
         unsafe {
             use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
-            _mm_prefetch::<_MM_HINT_T0>(f.as_ptr().add(k) as *const i8);
+            _mm_prefetch::<_MM_HINT_T0>(f.add(k) as *const i8);
         }
     }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (f, len, k);
 }
 
 /// [`crate::VelocitySource::velocity_runs`] of the fluid (at most [`RUN_BATCH`] runs).
@@ -84,7 +87,15 @@ fn runs_impl<T: Real>(src: &FluidVelocity<'_, T>, runs: &[NodeRun], out: &mut [[
     let fluid = src.fluid;
     let geom = fluid.geometry();
     let slot = geom.box_nodes();
-    let (f, odd) = fluid.population_storage();
+    // Raw storage: this may run while the fluid sweeps its other planes (the concurrent
+    // phase of a split step), so only the runs read here become slices.
+    let (f, f_len, odd) = fluid.population_ptr();
+    let load = |b: usize, len: usize| -> &[T] {
+        assert!(b + len <= f_len, "population read out of the storage");
+        // SAFETY: in bounds (checked), and these nodes are not written meanwhile (the
+        // caller's contract: the interior of the held planes, `Overlap::concurrent`).
+        unsafe { std::slice::from_raw_parts(f.add(b), len) }
+    };
     for r in runs {
         out[r.at..r.at + r.len].fill([0.0; 4]);
     }
@@ -114,11 +125,11 @@ fn runs_impl<T: Real>(src: &FluidVelocity<'_, T>, runs: &[NodeRun], out: &mut [[
             // Prefetch run k of the next pass while this one is summed, one run at a time
             // (a burst of all of them fills the line-fill buffers and stalls).
             if i + 1 < Q {
-                prefetch(f, next[k]);
-                prefetch(f, next[k] + r.len - 1);
+                prefetch(f, f_len, next[k]);
+                prefetch(f, f_len, next[k] + r.len - 1);
             }
             let sums = &mut out[r.at..r.at + r.len];
-            for (s, &g) in sums.iter_mut().zip(&f[b..b + r.len]) {
+            for (s, &g) in sums.iter_mut().zip(load(b, r.len)) {
                 let g = g.to_f64();
                 for a in 0..4 {
                     s[a] += c[a] * g;
@@ -128,7 +139,7 @@ fn runs_impl<T: Real>(src: &FluidVelocity<'_, T>, runs: &[NodeRun], out: &mut [[
         std::mem::swap(&mut cur, &mut next);
     }
     let uniform = src.uniform_force;
-    let field = fluid.force_field();
+    let field = src.force_field;
     for r in runs {
         for (k, s) in out[r.at..r.at + r.len].iter_mut().enumerate() {
             let n = r.node + k;
@@ -180,10 +191,7 @@ mod tests {
             let uniform = [0.0, 0.0, 1e-5];
             for step in 0..2 {
                 fluid.step(uniform);
-                let src = FluidVelocity {
-                    fluid: &fluid,
-                    uniform_force: uniform,
-                };
+                let src = FluidVelocity::new(&fluid, uniform);
                 // Runs of fluid nodes along x in every row of a few planes.
                 let mut runs = Vec::new();
                 let mut at = 0;

@@ -293,10 +293,7 @@ fn fluid_adapter_reads_the_lattice_velocity() {
     let mut fluid: Fluid<f64> = Fluid::new(g.clone(), FluidConfig::default()).unwrap();
     let u0 = [0.01, -0.02, 0.03];
     fluid.set_equilibrium(|_, _, _| u0);
-    let src = FluidVelocity {
-        fluid: &fluid,
-        uniform_force: [0.0; 3],
-    };
+    let src = FluidVelocity::new(&fluid, [0.0; 3]);
     let pos = vec![Vec3::new(8.2, 3.3, 4.9), Vec3::new(5.0, 0.1, 7.9)];
     let params = IbmParams::default();
     let mut s = Scratch::new(&g, 2, params.kernel);

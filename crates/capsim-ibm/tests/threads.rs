@@ -95,10 +95,7 @@ fn bit_identical_across_threads_and_to_the_plain_sum() {
     for _ in 0..3 {
         fluid.step([0.0, 0.0, 1e-5]);
     }
-    let src = FluidVelocity {
-        fluid: &fluid,
-        uniform_force: [0.0, 0.0, 1e-5],
-    };
+    let src = FluidVelocity::new(&fluid, [0.0, 0.0, 1e-5]);
     for wall in [WallTreatment::WallVelocity, WallTreatment::Renormalize] {
         for kernel in [Kernel::Peskin4, Kernel::Roma3, Kernel::Hat2] {
             let params = IbmParams { kernel, wall };
@@ -282,10 +279,7 @@ fn visiting_order_changes_no_value() {
             1e-2 + 1e-4 * x * y,
         ]
     });
-    let src = FluidVelocity {
-        fluid: &fluid,
-        uniform_force: [0.0; 3],
-    };
+    let src = FluidVelocity::new(&fluid, [0.0; 3]);
     let params = IbmParams::default();
     for t in [1, 2] {
         pool(t).install(|| {

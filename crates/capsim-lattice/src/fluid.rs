@@ -475,6 +475,13 @@ impl<T: Real> Fluid<T> {
         (&self.f, self.odd)
     }
 
+    /// [`Fluid::population_storage`] as a raw pointer and its length, for readers that run
+    /// while other planes are being written ([`Overlap::concurrent`]): they may form slices
+    /// of the locations nothing writes meanwhile, never of the whole storage.
+    pub fn population_ptr(&self) -> (*const T, usize, bool) {
+        (self.f.as_ptr(), self.f.len(), self.odd)
+    }
+
     /// Advance one time step with the uniform body-force density `body_force`
     /// (lattice units) plus the per-node field if enabled.
     ///
@@ -556,7 +563,9 @@ impl<T: Real> Fluid<T> {
                 let t1 = std::time::Instant::now();
                 work.after_held(this);
                 let t2 = std::time::Instant::now();
-                work.concurrent(this.force_field.as_mut());
+                let mut field = this.force_field.take();
+                work.concurrent(this, field.as_mut());
+                this.force_field = field;
                 (t1, t2, std::time::Instant::now())
             };
             let (t1, t2, t3) = match self.pool.clone() {
@@ -597,7 +606,7 @@ impl<T: Real> Fluid<T> {
                 rayon::join(
                     || {
                         let t = std::time::Instant::now();
-                        work.concurrent(field.as_mut());
+                        work.concurrent(this, field.as_mut());
                         t.elapsed().as_secs_f64()
                     },
                     || {
@@ -651,7 +660,7 @@ impl<T: Real> Fluid<T> {
         let ptr = SyncPtr(self.f.as_mut_ptr());
         self.sweep_split_part(ptr, None, body_force, odd, SplitPart::Rest);
         let t3 = std::time::Instant::now();
-        work.concurrent(field.as_mut());
+        work.concurrent(self, field.as_mut());
         self.force_field = field;
         let t4 = std::time::Instant::now();
         let times = OverlapTimes {
@@ -1289,8 +1298,13 @@ pub trait Overlap<T: Real>: Send {
     /// [`Fluid::step_overlapped`]).
     fn after_held(&mut self, fluid: &Fluid<T>);
     /// Runs beside the sweep of the other planes, with the per-node force field (if enabled),
-    /// which that sweep does not read.
-    fn concurrent(&mut self, force_field: Option<&mut [Vec<T>; 3]>);
+    /// which that sweep does not read. `fluid` is the fluid being swept: its populations may
+    /// be read only at the nodes [`Overlap::after_held`] may read, the interior of the held
+    /// planes, which nothing writes during this phase, and only through
+    /// [`Fluid::population_ptr`] (a slice of the whole storage would alias the sweep's
+    /// writes); its own force field is `None` meanwhile (it is the `force_field` handed
+    /// here). Geometry, configuration and SIMD level may be read freely.
+    fn concurrent(&mut self, fluid: &Fluid<T>, force_field: Option<&mut [Vec<T>; 3]>);
 }
 
 /// Wall times of one [`Fluid::step_overlapped`], seconds.
@@ -1873,7 +1887,7 @@ mod tests {
                 self.seen.push(fluid.density_velocity(n, f).1);
             }
         }
-        fn concurrent(&mut self, field: Option<&mut [Vec<T>; 3]>) {
+        fn concurrent(&mut self, _: &Fluid<T>, field: Option<&mut [Vec<T>; 3]>) {
             self.got_field = field.is_some();
         }
     }
@@ -2067,7 +2081,7 @@ mod tests {
             struct Nothing;
             impl<T: Real> Overlap<T> for Nothing {
                 fn after_held(&mut self, _: &Fluid<T>) {}
-                fn concurrent(&mut self, _: Option<&mut [Vec<T>; 3]>) {}
+                fn concurrent(&mut self, _: &Fluid<T>, _: Option<&mut [Vec<T>; 3]>) {}
             }
             for step in 0..4 {
                 let expected: Vec<(usize, [f64; 3])> = (0..geom.box_nodes())
