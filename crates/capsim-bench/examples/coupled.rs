@@ -14,8 +14,11 @@ fn main() {
         threads: 2,
         u: 0.02,
     });
-    let r = capsim_bench::coupled::measure(d, threads, steps, rounds);
-    println!("{}", serde_json::to_string(&r).expect("json"));
+    // PHASES_ONLY=1: only the phase split below (for profilers).
+    if std::env::var_os("PHASES_ONLY").is_none() {
+        let r = capsim_bench::coupled::measure(d, threads, steps, rounds);
+        println!("{}", serde_json::to_string(&r).expect("json"));
+    }
     // Where a split step's time goes, per step.
     let mut sim = capsim_capsule::CapsuleInTube::<f32>::new(capsim_capsule::CapsuleParams {
         resolution: d,

@@ -1971,7 +1971,7 @@ impl<T: Real> CapsuleInTube<T> {
 
     /// Radial position r/R of the centroid now.
     pub fn r_over_r(&self) -> f64 {
-        let c = self.membrane.moments(&self.positions).centroid;
+        let c = self.membrane.centroid(&self.positions);
         (c.x - self.axis[0]).hypot(c.y - self.axis[1]) / self.units.radius
     }
 

@@ -34,7 +34,7 @@ pub(crate) fn axes(geom: &Geometry) -> ([usize; 3], [bool; 3]) {
 #[inline]
 pub(crate) fn first(kernel: Kernel, p: Vec3) -> [i64; 3] {
     let h = kernel.half_width();
-    [p.x, p.y, p.z].map(|c| (c - h).floor() as i64 + 1)
+    [p.x, p.y, p.z].map(|c| crate::kernel::floor_i64(c - h) + 1)
 }
 
 /// The z-planes that the kernel support of `positions` touches: `(first, count)`, the first

@@ -18,6 +18,18 @@ use serde::{Deserialize, Serialize};
 /// Largest support (nodes per direction) of any kernel: the size of the weight arrays.
 pub const MAX_SUPPORT: usize = 4;
 
+/// ⌊x⌋ as an integer, the first support index's floor. `f64::floor` is a call into libm on
+/// the baseline x86-64 target (no SSE4.1 rounding instruction), and the coupling takes it
+/// several times per marker and step (session 13: about a million instructions per step at
+/// d0 = 32, under callgrind). The same integer as `x.floor() as i64` for every x, including
+/// the saturated ±∞ and NaN (0).
+#[inline(always)]
+pub fn floor_i64(x: f64) -> i64 {
+    // `as` truncates toward zero (saturating); one less where that rounded up.
+    let t = x as i64;
+    t.saturating_sub(((t as f64) > x) as i64)
+}
+
 /// The discrete delta kernel.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -118,7 +130,7 @@ impl Kernel {
     /// Σ_j (first + j) dw_j = 1 for every x (tested).
     #[inline]
     pub fn weight_derivatives(self, x: f64) -> [f64; MAX_SUPPORT] {
-        let first = (x - self.half_width()).floor() as i64 + 1;
+        let first = floor_i64(x - self.half_width()) + 1;
         if self == Kernel::Peskin4 {
             return peskin4_row(x - (first + 1) as f64).1;
         }
@@ -133,7 +145,7 @@ impl Kernel {
     /// Peskin kernel one square root and one division for the whole row: [`peskin4_row`]).
     #[inline]
     pub fn weights_and_derivatives(self, x: f64) -> (i64, [f64; MAX_SUPPORT], [f64; MAX_SUPPORT]) {
-        let first = (x - self.half_width()).floor() as i64 + 1;
+        let first = floor_i64(x - self.half_width()) + 1;
         if self == Kernel::Peskin4 {
             let (w, dw) = peskin4_row(x - (first + 1) as f64);
             return (first, w, dw);
@@ -154,7 +166,7 @@ impl Kernel {
     /// |x − j| < h is included.
     #[inline]
     pub fn weights(self, x: f64) -> (i64, [f64; MAX_SUPPORT]) {
-        let first = (x - self.half_width()).floor() as i64 + 1;
+        let first = floor_i64(x - self.half_width()) + 1;
         if self == Kernel::Peskin4 {
             return (first, peskin4_weights(x - (first + 1) as f64));
         }
@@ -215,6 +227,31 @@ mod tests {
     use super::*;
 
     const ALL: [Kernel; 3] = [Kernel::Peskin4, Kernel::Roma3, Kernel::Hat2];
+
+    /// The inline floor is `f64::floor` as an integer: integers and their neighbours on both
+    /// sides of zero, halves, signed zeros, values near 2^53 and 2^63, ±∞ and NaN.
+    #[test]
+    fn floor_i64_is_the_floor() {
+        let mut xs = vec![0.0, -0.0, f64::INFINITY, f64::NEG_INFINITY, f64::NAN];
+        for k in -70i64..=70 {
+            let x = k as f64 * 0.5;
+            xs.extend([x, x.next_up(), x.next_down()]);
+        }
+        for big in [
+            2f64.powi(52),
+            2f64.powi(53),
+            2f64.powi(62),
+            2f64.powi(63),
+            1e300,
+        ] {
+            for x in [big, -big] {
+                xs.extend([x, x.next_up(), x.next_down()]);
+            }
+        }
+        for x in xs {
+            assert_eq!(floor_i64(x), x.floor() as i64, "x = {x:e}");
+        }
+    }
 
     /// Deterministic pseudo-random reals in [−50, 50) (splitmix64).
     fn samples(n: usize) -> impl Iterator<Item = f64> {

@@ -80,7 +80,7 @@ impl Stencil {
     #[inline]
     fn new_positions(kernel: Kernel, geom: &Geometry, p: Vec3) -> Stencil {
         let h = kernel.half_width();
-        let f = [p.x, p.y, p.z].map(|c| (c - h).floor() as i64 + 1);
+        let f = [p.x, p.y, p.z].map(|c| crate::kernel::floor_i64(c - h) + 1);
         let y_periodic = matches!(geom.shape, Shape::Channel { .. });
         let width = kernel.support();
         let mut s = Stencil {

@@ -87,6 +87,25 @@ pub fn area(positions: &[Vec3], triangles: &[[usize; 3]]) -> f64 {
     0.5 * s
 }
 
+/// The centroid of [`moments`] alone, bit for bit (the same operations in the same order),
+/// without the second moment: a third of the work, for the migration tracking of every step.
+pub fn centroid(positions: &[Vec3], triangles: &[[usize; 3]]) -> Vec3 {
+    let o = positions.first().copied().unwrap_or(Vec3::ZERO);
+    let mut v = 0.0;
+    let mut first = Vec3::ZERO;
+    for t in triangles {
+        let (a, b, c) = (
+            positions[t[0]] - o,
+            positions[t[1]] - o,
+            positions[t[2]] - o,
+        );
+        let vt = a.dot(b.cross(c)) / 6.0;
+        v += vt;
+        first += (a + b + c) * (vt / 4.0);
+    }
+    o + first / v
+}
+
 /// Volume, centroid and central second moment (exact for the polyhedron).
 pub fn moments(positions: &[Vec3], triangles: &[[usize; 3]]) -> Moments {
     let o = positions.first().copied().unwrap_or(Vec3::ZERO);
@@ -126,6 +145,26 @@ pub fn moments(positions: &[Vec3], triangles: &[[usize; 3]]) -> Moments {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `centroid` is the centroid of `moments` bit for bit, on a perturbed sphere away from
+    /// the origin.
+    #[test]
+    fn centroid_is_the_centroid_of_moments() {
+        let m = crate::mesh::Mesh::icosphere(3, 9.0).unwrap();
+        let mut x: Vec<Vec3> = m
+            .reference
+            .iter()
+            .map(|&p| p + Vec3::new(31.3, -7.1, 12.9))
+            .collect();
+        crate::rng::perturb(&mut x, 0.3, 11);
+        let (a, b) = (
+            centroid(&x, &m.triangles),
+            moments(&x, &m.triangles).centroid,
+        );
+        for k in 0..3 {
+            assert_eq!(a[k].to_bits(), b[k].to_bits(), "component {k}");
+        }
+    }
 
     /// Unit cube [0,1]³ as 12 outward triangles.
     pub(crate) fn cube() -> (Vec<Vec3>, Vec<[usize; 3]>) {

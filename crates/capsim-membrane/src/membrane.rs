@@ -9,7 +9,7 @@ use crate::bending::{bending_energy, bending_forces_over, BendingParams, Bending
 use crate::diagnostics::EquivalentEllipsoid;
 use crate::elastic::{elastic_energy, elastic_forces_over, ElasticParams, ElasticReference};
 use crate::error::MembraneError;
-use crate::geometry::{area, moments, Moments};
+use crate::geometry::{area, centroid, moments, Moments};
 use crate::mesh::Mesh;
 use crate::vec3::Vec3;
 use crate::volume::{
@@ -267,6 +267,12 @@ impl Membrane {
     /// Volume, centroid and second moments at `positions`.
     pub fn moments(&self, positions: &[Vec3]) -> Moments {
         moments(positions, &self.mesh.triangles)
+    }
+
+    /// The centroid of [`Membrane::moments`] at `positions`, bit for bit, without the second
+    /// moments.
+    pub fn centroid(&self, positions: &[Vec3]) -> Vec3 {
+        centroid(positions, &self.mesh.triangles)
     }
 
     /// Surface area at `positions` (Δx²).

@@ -108,6 +108,35 @@ pub struct VolumeCorrection {
     pub centroid_shift: f64,
 }
 
+/// [`volume_centroid`] and [`volume_gradient`] (into a zeroed `gradient`) in one pass over
+/// the triangles, each sum with the operations and order of its own function, so the values
+/// are theirs bit for bit (test `fused_pass_is_the_two_passes`).
+fn volume_centroid_gradient(
+    gradient: &mut [Vec3],
+    positions: &[Vec3],
+    triangles: &[[usize; 3]],
+) -> (f64, Vec3) {
+    gradient.iter_mut().for_each(|g| *g = Vec3::ZERO);
+    let o = positions.first().copied().unwrap_or(Vec3::ZERO);
+    let mut v6 = 0.0;
+    let mut first = Vec3::ZERO;
+    for t in triangles {
+        let (a, b, c) = (
+            positions[t[0]] - o,
+            positions[t[1]] - o,
+            positions[t[2]] - o,
+        );
+        let bc = b.cross(c);
+        let w = a.dot(bc);
+        v6 += w;
+        first += (a + b + c) * w;
+        gradient[t[0]] += bc / 6.0;
+        gradient[t[1]] += c.cross(a) / 6.0;
+        gradient[t[2]] += a.cross(b) / 6.0;
+    }
+    (v6 / 6.0, o + first / (4.0 * v6))
+}
+
 /// Restores the enclosed volume to `v0` by one normal step x_n ← x_n + α ∂V/∂x_n (see the
 /// module doc); with `recentre`, a rigid translation then puts the centroid back where it was.
 ///
@@ -135,12 +164,10 @@ pub fn correct_volume(
             range: "(0, inf)",
         });
     }
-    let (v_before, c_before) = volume_centroid(positions, triangles);
+    let (v_before, c_before) = volume_centroid_gradient(gradient, positions, triangles);
     if v_before.is_nan() || v_before <= 0.0 {
         return Err(MembraneError::NonPositiveVolume { volume: v_before });
     }
-    gradient.iter_mut().for_each(|g| *g = Vec3::ZERO);
-    volume_gradient(gradient, positions, triangles);
     // Cubic 6V(α) = c0 + c1 α + c2 α² + c3 α³ (local origin o = first node, moved with it).
     let o = positions[0];
     let go = gradient[0];
@@ -222,6 +249,32 @@ pub fn correct_volume(
 mod tests {
     use super::*;
     use crate::mesh::Mesh;
+
+    /// The fused pass of `correct_volume` gives the two separate passes bit for bit.
+    #[test]
+    fn fused_pass_is_the_two_passes() {
+        let m = Mesh::icosphere(3, 11.0).unwrap();
+        let mut x: Vec<Vec3> = m
+            .reference
+            .iter()
+            .map(|&p| p + Vec3::new(20.0, 3.5, -8.0))
+            .collect();
+        crate::rng::perturb(&mut x, 0.2, 3);
+        let mut g1 = vec![Vec3::new(1.0, 2.0, 3.0); x.len()];
+        let (v1, c1) = volume_centroid_gradient(&mut g1, &x, &m.triangles);
+        let (v2, c2) = volume_centroid(&x, &m.triangles);
+        let mut g2 = vec![Vec3::ZERO; x.len()];
+        volume_gradient(&mut g2, &x, &m.triangles);
+        assert_eq!(v1.to_bits(), v2.to_bits());
+        for k in 0..3 {
+            assert_eq!(c1[k].to_bits(), c2[k].to_bits());
+        }
+        for (a, b) in g1.iter().zip(&g2) {
+            for k in 0..3 {
+                assert_eq!(a[k].to_bits(), b[k].to_bits());
+            }
+        }
+    }
 
     #[test]
     fn tiny_and_zero_corrections_converge() {
