@@ -1,16 +1,26 @@
 //! Node velocities of the fluid over many runs of consecutive x (one z-plane of the
 //! interpolation's box): the interpolation's node evaluation.
 //!
-//! # Why one pass per population
+//! # Run by run, in registers (the default since session 13)
 //! `Fluid::density_velocity` evaluates one node: a division for its coordinates, 19
 //! neighbour computations after an odd step of the AA pattern and 19 loads from 19 arrays
-//! 3 MB apart (at d0 = 32), which the fluid sweep has long evicted from L2. Node by node, or
-//! run by run, every node waits for up to 19 cache misses at once and the hardware
-//! prefetcher sees no stream (measured: 70 % of the samples of a vectorized run-by-run
-//! version sat on the population load). Here the runs of a plane are swept once per
-//! population, so the loads of one pass go through one array in increasing address order
-//! (rows of a plane are `nx` values apart), a pattern the L2 streamer prefetches; the
-//! partial sums Σ g_i, Σ c_i g_i wait in the output slots (L1) between passes.
+//! 3 MB apart (at d0 = 32). [`runs_blocks`] takes one run (about 10 nodes at d0 = 32: 941
+//! runs and 9 608 nodes per step) at a time in blocks of 8 nodes: for each population one
+//! 8-lane load and conversion to f64, then adds into ρ − 1 and the non-zero components of
+//! j, all in registers; the lines of the run two ahead are requested meanwhile (into L2: 0.30–0.31
+//! against 0.35–0.36 ms without, one comparison). About 5× fewer
+//! instructions than the passes below; on one thread at d0 = 32 the evaluation phase fell
+//! from 0.47–0.49 to 0.30–0.31 ms (`examples/coupled`, alternated with
+//! `CAPSIM_MOMENTS=passes`).
+//!
+//! # One pass per population (session 7, `CAPSIM_MOMENTS=passes`)
+//! [`runs_passes`] sweeps the runs of a plane once per population, so the loads of one pass
+//! go through one array in increasing address order (rows of a plane are `nx` values apart),
+//! a pattern the L2 streamer prefetches; the partial sums Σ g_i, Σ c_i g_i wait in the
+//! output slots (L1) between passes. It was chosen against a node-by-node version that
+//! waited for up to 19 misses per node with no stream for the prefetcher; but it multiplies
+//! every c_ia, zeros included, and pays a run's loop overhead 19 times (about 280
+//! instructions per node).
 //!
 //! Over a run, population i of consecutive nodes lies at consecutive addresses in either
 //! layout (after an odd step at the neighbour along −c_i: the same shift for the whole run,
@@ -21,7 +31,9 @@
 //! in the same order (ρ − 1 = Σ g_i and j = Σ c_i g_i in f64 over i = 0..19, with 1·g = g
 //! exactly, then (j + F/2)/ρ with F the uniform force plus the node's force field); Rust
 //! never contracts a multiply and an add into an FMA, so the values are those of the
-//! scalar path bit for bit, at every SIMD level.
+//! scalar path bit for bit, at every SIMD level. [`runs_blocks`] leaves out the terms with
+//! c_ia = 0 (an exact zero changes no sum but the sign of an exact zero) and adds or
+//! subtracts where c_ia = ±1 (c·g = ±g exactly): the same values.
 
 use capsim_lattice::d3q19::{opposite, C, Q};
 use capsim_lattice::{Real, SimdLevel};
@@ -41,6 +53,22 @@ fn prefetch<T>(f: *const T, len: usize, k: usize) {
         unsafe {
             use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
             _mm_prefetch::<_MM_HINT_T0>(f.add(k) as *const i8);
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (f, len, k);
+}
+
+/// As [`prefetch`], into L2 only (a run's 19 streams of lines would overflow L1's fill
+/// buffers).
+#[inline(always)]
+fn prefetch_l2<T>(f: *const T, len: usize, k: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if k < len {
+        // SAFETY: `_mm_prefetch` never faults, and the pointer is inside the storage.
+        unsafe {
+            use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T1};
+            _mm_prefetch::<_MM_HINT_T1>(f.add(k) as *const i8);
         }
     }
     #[cfg(not(target_arch = "x86_64"))]
@@ -81,9 +109,121 @@ unsafe fn runs_avx2<T: Real>(src: &FluidVelocity<'_, T>, runs: &[NodeRun], out: 
     runs_impl(src, runs, out)
 }
 
-/// The passes: zero the sums, one sweep per population, then the velocity per node.
+/// Lanes of one block of [`runs_blocks`]: one AVX-512 register of f64.
+const BLOCK: usize = 8;
+
+/// Runs ahead whose population lines [`runs_blocks`] requests.
+const AHEAD: usize = 2;
+
+/// Run by run, in blocks of [`BLOCK`] nodes: the 19 populations of a block are summed in
+/// registers (ρ − 1 and the non-zero components of j, structure of arrays), then the block's
+/// velocities are written. Each run's 19 start addresses are computed once and the lines of
+/// the run [`AHEAD`] runs later are requested while this one is summed, so its loads do not
+/// wait for memory one by one. A block may read up to `BLOCK − 1` values past its run (the
+/// storage is padded, and the lanes beyond the run are discarded). The same sums in the
+/// same order as [`runs_passes`] (terms with c_ia = 0 left out, c_ia = ±1 an add or a
+/// subtract), so the same velocities bit for bit except for the sign of an exact zero.
+#[inline(always)]
+fn runs_blocks<T: Real>(src: &FluidVelocity<'_, T>, runs: &[NodeRun], out: &mut [[f64; 4]]) {
+    let fluid = src.fluid;
+    let geom = fluid.geometry();
+    let slot = geom.box_nodes();
+    let (f, f_len, odd) = fluid.population_ptr();
+    let bases = |r: &NodeRun| -> [usize; Q] {
+        std::array::from_fn(|i| {
+            if odd {
+                let [x, y, z] = r.coords;
+                opposite(i) * slot + geom.neighbor_xyz(x, y, z, i, -1)
+            } else {
+                i * slot + r.node
+            }
+        })
+    };
+    let mut ring = [[0usize; Q]; AHEAD + 1];
+    for (k, r) in runs.iter().take(AHEAD).enumerate() {
+        ring[k] = bases(r);
+    }
+    let uniform = src.uniform_force;
+    let field = src.force_field;
+    for (k, r) in runs.iter().enumerate() {
+        if let Some(ahead) = runs.get(k + AHEAD) {
+            let b = bases(ahead);
+            for &bi in &b {
+                prefetch_l2(f, f_len, bi);
+                prefetch_l2(f, f_len, bi + ahead.len - 1);
+            }
+            ring[(k + AHEAD) % (AHEAD + 1)] = b;
+        }
+        let b = ring[k % (AHEAD + 1)];
+        let mut start = 0;
+        while start < r.len {
+            let lanes = (r.len - start).min(BLOCK);
+            let mut rho = [0.0f64; BLOCK];
+            let mut j = [[0.0f64; BLOCK]; 3];
+            // One population: the direction is a constant in each expansion, so the tests
+            // of c_ia fold away.
+            macro_rules! add {
+                ($($i:literal)*) => {$({
+                    const CI: [i32; 3] = C[$i];
+                    let at = b[$i] + start;
+                    assert!(at + BLOCK <= f_len, "population read out of the storage");
+                    // SAFETY: in bounds (checked); the nodes of the run are not written
+                    // meanwhile (the caller's contract, `Overlap::concurrent`); the values
+                    // past the run are read but discarded.
+                    let g = unsafe { std::slice::from_raw_parts(f.add(at), BLOCK) };
+                    let g: [f64; BLOCK] = std::array::from_fn(|l| g[l].to_f64());
+                    for l in 0..BLOCK {
+                        rho[l] += g[l];
+                    }
+                    for (a, ja) in j.iter_mut().enumerate() {
+                        match CI[a] {
+                            1 => (0..BLOCK).for_each(|l| ja[l] += g[l]),
+                            -1 => (0..BLOCK).for_each(|l| ja[l] -= g[l]),
+                            _ => {}
+                        }
+                    }
+                })*};
+            }
+            add!(0 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16 17 18);
+            for l in 0..lanes {
+                let n = r.node + start + l;
+                let force = match field {
+                    None => uniform,
+                    Some(ff) => std::array::from_fn(|a| uniform[a] + ff[a][n].to_f64()),
+                };
+                let rho = 1.0 + rho[l];
+                out[r.at + start + l] = [
+                    (j[0][l] + 0.5 * force[0]) / rho,
+                    (j[1][l] + 0.5 * force[1]) / rho,
+                    (j[2][l] + 0.5 * force[2]) / rho,
+                    0.0,
+                ];
+            }
+            start += lanes;
+        }
+    }
+}
+
+/// Which evaluation [`runs_impl`] takes (`CAPSIM_MOMENTS=passes` for the passes per
+/// population, for comparisons). Read once.
+fn use_blocks() -> bool {
+    static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *ON.get_or_init(|| std::env::var("CAPSIM_MOMENTS").map_or(true, |v| v != "passes"))
+}
+
+/// The node velocities of `runs`: [`runs_blocks`] or [`runs_passes`].
 #[inline(always)]
 fn runs_impl<T: Real>(src: &FluidVelocity<'_, T>, runs: &[NodeRun], out: &mut [[f64; 4]]) {
+    if use_blocks() {
+        runs_blocks(src, runs, out)
+    } else {
+        runs_passes(src, runs, out)
+    }
+}
+
+/// The passes: zero the sums, one sweep per population, then the velocity per node.
+#[inline(always)]
+fn runs_passes<T: Real>(src: &FluidVelocity<'_, T>, runs: &[NodeRun], out: &mut [[f64; 4]]) {
     let fluid = src.fluid;
     let geom = fluid.geometry();
     let slot = geom.box_nodes();
@@ -165,7 +305,7 @@ mod tests {
 
     /// Every node of many runs (lengths 1 to 19, one batch), after odd and even steps (the
     /// two layouts of the AA pattern), with and without a force field: the velocity of
-    /// `Fluid::density_velocity`, bit for bit.
+    /// `Fluid::density_velocity`, bit for bit, from both evaluations.
     #[test]
     fn runs_are_the_node_velocities_bit_for_bit() {
         let geom = Geometry::tube(12.0, [0.31, 0.27], 10).unwrap();
@@ -212,8 +352,20 @@ mod tests {
                     }
                 }
                 assert!(runs.len() > 40 && runs.len() <= RUN_BATCH, "{}", runs.len());
+                // Both evaluations, whatever CAPSIM_MOMENTS says.
                 let mut out = vec![[f64::NAN; 4]; at];
-                velocity_runs(&src, &runs, &mut out);
+                let mut passes = vec![[f64::NAN; 4]; at];
+                runs_blocks(&src, &runs, &mut out);
+                runs_passes(&src, &runs, &mut passes);
+                for r in &runs {
+                    for k in r.at..r.at + r.len {
+                        let (a, b) = (out[k], passes[k]);
+                        assert!(
+                            (0..3).all(|c| a[c].to_bits() == b[c].to_bits()),
+                            "{a:?} {b:?}"
+                        );
+                    }
+                }
                 for r in &runs {
                     for k in 0..r.len {
                         let n = r.node + k;
