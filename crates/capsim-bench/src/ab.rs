@@ -69,15 +69,16 @@ pub fn alternated_blocks<S>(
     times
 }
 
-/// Where a capsule run's split steps went, per step in ms: the held sweep, the node
-/// evaluation, the concurrent phase (the rest sweep beside the coupling) and the coupling's
-/// own phases (`CapsuleInTube::phase_times`).
+/// Where a capsule run's split steps went, per step in ms: the held sweep, the work between
+/// the sweeps (the node evaluation on one thread; with a pool it runs in the coupling since
+/// session 13), the concurrent phase (the rest sweep beside the coupling) and the coupling's
+/// own phases (`CapsuleInTube::phase_times`; interpolate+move includes the evaluation).
 pub fn split_phases(p: &capsim_capsule::PhaseTimes) -> String {
     let n = (p.overlapped_steps + p.held_first_steps).max(1) as f64;
     let ms = |x: f64| 1e3 * x / n;
     let s = p.split;
     format!(
-        "split steps {} (held-first {}): held {:.2}, node evaluation {:.2}, concurrent {:.2} \
+        "split steps {} (held-first {}): held {:.2}, between the sweeps {:.2}, concurrent {:.2} \
          (rest sweep {:.2}, coupling {:.2}) ms; coupling busy: interpolate+move {:.2}, \
          volume {:.2}, membrane {:.2}, spread {:.2}",
         p.overlapped_steps,

@@ -21,11 +21,14 @@
 //!
 //! **Split step (two or more threads).** Phases 2–5 read the fluid only in the planes of the
 //! kernel support of X^n and write the force field only there (X^{n+1} is within 0.1 Δx), so
-//! [`CapsuleInTube::step`] sweeps those planes plus one on each side first, gathers the node
-//! velocities of the support, and runs the rest of phases 2–5 beside the sweep of the other
-//! planes (`Fluid::step_overlapped`). The order of the arithmetic is unchanged: the run is
-//! bit-identical to the plain order (tests in `tests/state.rs`). At capsule diameter 32 this
-//! hides about 4 ms of the coupling's 4.5 ms per step (docs/performance.md, session 6).
+//! [`CapsuleInTube::step`] sweeps those planes plus one on each side first, then evaluates
+//! the node velocities of the support and runs the rest of phases 2–5 on one thread beside
+//! the sweep of the other planes (`Fluid::step_overlapped`; the evaluation moved there from
+//! between the two sweeps in session 13). The order of the arithmetic is unchanged: the run
+//! is bit-identical to the plain order (tests in `tests/state.rs`). At capsule diameter 32
+//! the coupling's 1.5 thread-ms per step then cost the step about a third of that, the
+//! bandwidth the sweeping thread alone leaves unused (docs/performance.md, sessions 6 and
+//! 13).
 //!
 //! Units: lattice units inside; [`Observation`] reports dimensionless γ̇m t, r/R, D12 and
 //! relative errors. The migration time T* is the first time the centroid's distance to the
@@ -362,9 +365,10 @@ pub struct PhaseTimes {
     /// One-thread steps taken in the split order without overlap (held planes first, the
     /// others with the uniform-force kernel; [`CapsuleInTube::step`]).
     pub held_first_steps: u64,
-    /// The split steps' own phases, summed (held sweep, node evaluation, concurrent phase,
-    /// and inside it the rest sweep and the coupling work), over the overlapped and the
-    /// held-first steps.
+    /// The split steps' own phases, summed (held sweep, the work between the sweeps, the
+    /// concurrent phase and inside it the rest sweep and the coupling work), over the
+    /// overlapped and the held-first steps. The node evaluation is the work between the
+    /// sweeps on one thread (held-first steps); with a pool it is part of the coupling work.
     pub split: capsim_lattice::OverlapTimes,
 }
 
@@ -1613,9 +1617,10 @@ impl<T: Real> CapsuleInTube<T> {
     /// Advance one lattice step (the six phases of the module docs).
     ///
     /// With more than one thread, the step is split (`Fluid::step_overlapped`): the planes
-    /// around the capsule's kernel support are swept first, the node velocities there are
-    /// evaluated, and the markers move, the membrane forces are computed and spread while
-    /// the other planes are swept. With one thread the same phases run in sequence, so the
+    /// around the capsule's kernel support are swept first; the node velocities there are
+    /// evaluated, the markers move, the membrane forces are computed and spread while the
+    /// other planes are swept. With one thread the same phases run in
+    /// sequence (the evaluation right after the held sweep), so the
     /// planes away from the capsule take the kernel without the force field (session 8).
     /// Same values as the plain order, bit for bit (test
     /// `split_steps_are_bit_identical_to_plain_steps`); `CAPSIM_OVERLAP=0`
