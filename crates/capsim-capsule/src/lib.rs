@@ -279,10 +279,15 @@ impl MirrorMarkers {
         let range = |axis: usize, n: usize| {
             support_range(ibm.kernel, geom, &self.positions, axis).unwrap_or((0, n))
         };
-        let (x0, xn) = range(0, geom.nx);
+        // x is bounded: a support that wrapped below x = 0 (never in a tube, whose walls lie
+        // inside the box) takes the whole axis.
+        let (x0, xn) = match range(0, geom.nx) {
+            (x0, xn) if x0 + xn <= geom.nx => (x0, xn),
+            _ => (0, geom.nx),
+        };
         let (z0, zn) = range(2, geom.nz);
         for z in (z0..z0 + zn).map(|z| z % geom.nz) {
-            for x in x0..(x0 + xn).min(geom.nx) {
+            for x in x0..x0 + xn {
                 let below = geom.index(x, j - 1, z);
                 let on = geom.index(x, j, z);
                 let above = geom.index(x, j + 1, z);
@@ -594,11 +599,14 @@ fn forces_and_spread<T: Real>(
 /// other planes are swept. The same operations as [`couple_after_fluid_step`] on the same
 /// values, so the run is bit-identical to the plain step.
 ///
-/// Where the node evaluation runs (`evaluate_beside`): with a thread pool, on the coupling's
-/// thread beside the sweep (session 13). Its nodes, the interior of the held planes, are
+/// Where the node evaluation runs (`evaluate_beside`): with a thread pool, in the concurrent
+/// phase, started on the coupling's thread (its planes are rayon tasks, so the sweeping
+/// thread may take some when it runs out of chunks, and the coupling's thread sweep chunks;
+/// either way the values are the same). Its nodes, the interior of the held planes, are
 /// final after the held sweep and nothing writes them meanwhile; evaluated between the two
-/// sweeps, both threads would wait for it (0.33–0.38 ms of a 3.7–3.9 ms step at d0 = 32),
-/// while beside the sweep it costs the sweep only the bandwidth one thread leaves unused.
+/// sweeps, both threads waited for it (0.33–0.35 ms of a 3.71–3.84 ms step at d0 = 32,
+/// session 12's code), while beside the sweep it costs the sweep only the bandwidth one
+/// thread leaves unused (docs/performance.md, session 13).
 /// With one thread the phases run in sequence and the evaluation stays right after the held
 /// sweep, whose planes are then still in cache (session 8). `CAPSIM_NODE_EVAL=held` keeps
 /// it there on any thread count, for comparisons.
@@ -1685,8 +1693,10 @@ impl<T: Real> CapsuleInTube<T> {
             self.times.membrane += w.membrane;
             self.times.spread += w.spread;
             if t.overlapped {
-                // Critical path: held sweep, node evaluation, then the longer of the rest
-                // sweep and the coupling work (docs/performance.md, session 6).
+                // Critical path: held sweep, the work between the sweeps (the node
+                // evaluation only with CAPSIM_NODE_EVAL=held; else it is coupling work), then
+                // the longer of the rest sweep and the coupling work (docs/performance.md,
+                // sessions 6 and 13).
                 self.times.fluid += t.held_s + t.rest_s;
                 let exposed = t.after_held_s + (t.concurrent_s - t.rest_s).max(0.0);
                 self.times.hidden += (busy - exposed).max(0.0);

@@ -28,8 +28,8 @@ pub trait VelocitySource {
     /// Velocities of the fluid nodes of `runs` (each a run of consecutive x in one lattice
     /// row) into the first three lanes of `out[run.at .. run.at + run.len]`; the fourth lane
     /// may be used as scratch. The default calls [`VelocitySource::velocity`] once per node;
-    /// a source that can do better over many runs (the fluid: one streaming pass per
-    /// population) overrides it with the same values.
+    /// a source that can do better over many runs (the fluid: 8-node register blocks per
+    /// run, module `moments`) overrides it with the same values.
     fn velocity_runs(&self, runs: &[NodeRun], out: &mut [[f64; 4]]) {
         default_runs(|n| self.velocity(n), runs, out);
     }

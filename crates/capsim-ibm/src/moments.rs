@@ -19,8 +19,8 @@
 //! a pattern the L2 streamer prefetches; the partial sums Σ g_i, Σ c_i g_i wait in the
 //! output slots (L1) between passes. It was chosen against a node-by-node version that
 //! waited for up to 19 misses per node with no stream for the prefetcher; but it multiplies
-//! every c_ia, zeros included, and pays a run's loop overhead 19 times (about 280
-//! instructions per node).
+//! every c_ia, zeros included, and pays a run's loop overhead 19 times (3.3 M instructions
+//! per step at d0 = 32 under callgrind, about 340 per node).
 //!
 //! Over a run, population i of consecutive nodes lies at consecutive addresses in either
 //! layout (after an odd step at the neighbour along −c_i: the same shift for the whole run,
@@ -32,8 +32,10 @@
 //! exactly, then (j + F/2)/ρ with F the uniform force plus the node's force field); Rust
 //! never contracts a multiply and an add into an FMA, so the values are those of the
 //! scalar path bit for bit, at every SIMD level. [`runs_blocks`] leaves out the terms with
-//! c_ia = 0 (an exact zero changes no sum but the sign of an exact zero) and adds or
-//! subtracts where c_ia = ±1 (c·g = ±g exactly): the same values.
+//! c_ia = 0 (an exact zero changes no sum: both forms start at +0) and adds or subtracts
+//! where c_ia = ±1 (c·g = ±g exactly): the same values for finite populations. A
+//! non-finite population gives a non-finite velocity in both (all NaN in the blocks), so a
+//! blow-up still reaches the marker-speed check.
 
 use capsim_lattice::d3q19::{opposite, C, Q};
 use capsim_lattice::{Real, SimdLevel};
@@ -112,6 +114,9 @@ unsafe fn runs_avx2<T: Real>(src: &FluidVelocity<'_, T>, runs: &[NodeRun], out: 
 /// Lanes of one block of [`runs_blocks`]: one AVX-512 register of f64.
 const BLOCK: usize = 8;
 
+// The block's reads past a run rely on the storage's padding of `LANES` values.
+const _: () = assert!(BLOCK <= capsim_lattice::kernel::LANES);
+
 /// Runs ahead whose population lines [`runs_blocks`] requests.
 const AHEAD: usize = 2;
 
@@ -119,16 +124,20 @@ const AHEAD: usize = 2;
 /// registers (ρ − 1 and the non-zero components of j, structure of arrays), then the block's
 /// velocities are written. Each run's 19 start addresses are computed once and the lines of
 /// the run [`AHEAD`] runs later are requested while this one is summed, so its loads do not
-/// wait for memory one by one. A block may read up to `BLOCK − 1` values past its run (the
-/// storage is padded, and the lanes beyond the run are discarded). The same sums in the
-/// same order as [`runs_passes`] (terms with c_ia = 0 left out, c_ia = ±1 an add or a
-/// subtract), so the same velocities bit for bit except for the sign of an exact zero.
+/// wait for memory one by one. A partial block reads past its run only where the reads stay
+/// in their rows (they are then written before this phase, see the safety note inside);
+/// near the end of a row it reads only the run's lanes and fills the others with zeros, since
+/// past the row may lie a plane the sweep is writing meanwhile. The same sums in the same order as [`runs_passes`] (terms with
+/// c_ia = 0 left out, c_ia = ±1 an add or a subtract), so the same velocities bit for bit
+/// for finite populations; where ρ is not finite every component is NaN (the reference
+/// gets a NaN through 0·∞ in at least one component).
 #[inline(always)]
 fn runs_blocks<T: Real>(src: &FluidVelocity<'_, T>, runs: &[NodeRun], out: &mut [[f64; 4]]) {
     let fluid = src.fluid;
     let geom = fluid.geometry();
     let slot = geom.box_nodes();
     let (f, f_len, odd) = fluid.population_ptr();
+    let nx = geom.nx;
     let bases = |r: &NodeRun| -> [usize; Q] {
         std::array::from_fn(|i| {
             if odd {
@@ -158,20 +167,20 @@ fn runs_blocks<T: Real>(src: &FluidVelocity<'_, T>, runs: &[NodeRun], out: &mut 
         let mut start = 0;
         while start < r.len {
             let lanes = (r.len - start).min(BLOCK);
+            // Whether all 8 lanes may be read: the block's reads start at x − c_ix ≤ x + 1,
+            // so with x + start + BLOCK < nx every population's 8 values lie in one row of
+            // the plane it is read from (see the safety note below).
+            let whole = lanes == BLOCK || r.coords[0] + start + BLOCK < nx;
             let mut rho = [0.0f64; BLOCK];
             let mut j = [[0.0f64; BLOCK]; 3];
             // One population: the direction is a constant in each expansion, so the tests
-            // of c_ia fold away.
+            // of c_ia fold away; `$load` reads the block's 8 values of that population.
             macro_rules! add {
-                ($($i:literal)*) => {$({
+                ($load:ident; $($i:literal)*) => {$({
                     const CI: [i32; 3] = C[$i];
                     let at = b[$i] + start;
                     assert!(at + BLOCK <= f_len, "population read out of the storage");
-                    // SAFETY: in bounds (checked); the nodes of the run are not written
-                    // meanwhile (the caller's contract, `Overlap::concurrent`); the values
-                    // past the run are read but discarded.
-                    let g = unsafe { std::slice::from_raw_parts(f.add(at), BLOCK) };
-                    let g: [f64; BLOCK] = std::array::from_fn(|l| g[l].to_f64());
+                    let g: [f64; BLOCK] = $load(at);
                     for l in 0..BLOCK {
                         rho[l] += g[l];
                     }
@@ -184,7 +193,28 @@ fn runs_blocks<T: Real>(src: &FluidVelocity<'_, T>, runs: &[NodeRun], out: &mut 
                     }
                 })*};
             }
-            add!(0 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16 17 18);
+            // SAFETY (both loaders): in bounds (checked above; the storage is padded by
+            // LANES ≥ BLOCK values). The run's own nodes are not written meanwhile (the
+            // caller's contract, `Overlap::concurrent`). With `whole` a partial block also
+            // reads up to 7 values past the run, in the same row: each is population i of a
+            // node q of the run's plane or population ī of q itself, which only q's or
+            // q − c_i's sweep or q's wall link writes, all in the held planes and done
+            // before this phase (the rest sweep's deferred links of the held edge planes
+            // write their own nodes' locations). A read that could leave the row, and so
+            // the plane, takes only the run's lanes; the others are zeros.
+            let full = |at: usize| -> [f64; BLOCK] {
+                let g = unsafe { std::slice::from_raw_parts(f.add(at), BLOCK) };
+                std::array::from_fn(|l| g[l].to_f64())
+            };
+            let part = |at: usize| -> [f64; BLOCK] {
+                let g = unsafe { std::slice::from_raw_parts(f.add(at), lanes) };
+                std::array::from_fn(|l| if l < lanes { g[l].to_f64() } else { 0.0 })
+            };
+            if whole {
+                add!(full; 0 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16 17 18);
+            } else {
+                add!(part; 0 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16 17 18);
+            }
             for l in 0..lanes {
                 let n = r.node + start + l;
                 let force = match field {
@@ -192,12 +222,19 @@ fn runs_blocks<T: Real>(src: &FluidVelocity<'_, T>, runs: &[NodeRun], out: &mut 
                     Some(ff) => std::array::from_fn(|a| uniform[a] + ff[a][n].to_f64()),
                 };
                 let rho = 1.0 + rho[l];
-                out[r.at + start + l] = [
-                    (j[0][l] + 0.5 * force[0]) / rho,
-                    (j[1][l] + 0.5 * force[1]) / rho,
-                    (j[2][l] + 0.5 * force[2]) / rho,
-                    0.0,
-                ];
+                // A non-finite population makes the reference's velocity non-finite through
+                // 0·∞ = NaN in a component the blocks leave out; without this an infinite
+                // rest population would give u = 0 here and hide a blow-up.
+                out[r.at + start + l] = if rho.is_finite() {
+                    [
+                        (j[0][l] + 0.5 * force[0]) / rho,
+                        (j[1][l] + 0.5 * force[1]) / rho,
+                        (j[2][l] + 0.5 * force[2]) / rho,
+                        0.0,
+                    ]
+                } else {
+                    [f64::NAN, f64::NAN, f64::NAN, 0.0]
+                };
             }
             start += lanes;
         }
@@ -303,6 +340,52 @@ mod tests {
     use super::*;
     use capsim_lattice::{Fluid, FluidConfig, Geometry};
 
+    /// A blow-up is not hidden: an infinite population of a node (the rest one, which the
+    /// blocks leave out of every j component, and a moving one) gives a velocity with no
+    /// finite component from the blocks, and a non-finite one from the reference; the
+    /// neighbours of the node stay finite and equal.
+    #[test]
+    fn an_infinite_population_gives_a_non_finite_velocity() {
+        let geom = Geometry::tube(8.0, [0.31, 0.27], 6).unwrap();
+        let mut fluid = Fluid::<f32>::new(geom.clone(), FluidConfig::default()).unwrap();
+        fluid.set_equilibrium(|_, _, _| [0.0, 0.0, 1e-2]);
+        let (x, y, z) = (8, 8, 3);
+        let n = geom.index(x, y, z);
+        assert!(geom.fluid[n]);
+        let slot = geom.box_nodes();
+        for i in [0usize, 5] {
+            let mut state = fluid.save_state();
+            // Even layout (set_equilibrium): population i of node n at i·slot + n.
+            state.f[i * slot + n] = f32::INFINITY;
+            let mut f2 = Fluid::<f32>::new(geom.clone(), FluidConfig::default()).unwrap();
+            f2.restore_state(&state).unwrap();
+            let src = FluidVelocity::new(&f2, [0.0; 3]);
+            let runs = [NodeRun {
+                node: n - 2,
+                coords: [x - 2, y, z],
+                len: 5,
+                at: 0,
+            }];
+            let mut out = vec![[0.0; 4]; 5];
+            runs_blocks(&src, &runs, &mut out);
+            assert!(
+                out[2][..3].iter().all(|v| v.is_nan()),
+                "i = {i}: {:?}",
+                out[2]
+            );
+            let want = f2.density_velocity(n, [0.0; 3]).1;
+            assert!(want.iter().any(|v| !v.is_finite()), "i = {i}: {want:?}");
+            for k in [0, 1, 3, 4] {
+                let w = f2.density_velocity(n - 2 + k, [0.0; 3]).1;
+                assert!(w.iter().all(|v| v.is_finite()));
+                assert!(
+                    (0..3).all(|c| out[k][c].to_bits() == w[c].to_bits()),
+                    "k = {k}"
+                );
+            }
+        }
+    }
+
     /// Every node of many runs (lengths 1 to 19, one batch), after odd and even steps (the
     /// two layouts of the AA pattern), with and without a force field: the velocity of
     /// `Fluid::density_velocity`, bit for bit, from both evaluations.
@@ -340,8 +423,15 @@ mod tests {
                         let row: Vec<usize> = (0..geom.nx)
                             .filter(|&x| geom.fluid[geom.index(x, y, z)])
                             .collect();
-                        let Some(&x0) = row.first() else { continue };
+                        let Some(&first) = row.first() else { continue };
                         let len = (row.len() % 19 + 1).min(row.len());
+                        // Odd rows end their run at the row's last fluid node, so that the
+                        // blocks near the wall take the partial reads.
+                        let x0 = if y % 2 == 1 {
+                            row[row.len() - len]
+                        } else {
+                            first
+                        };
                         runs.push(NodeRun {
                             node: geom.index(x0, y, z),
                             coords: [x0, y, z],
@@ -355,15 +445,20 @@ mod tests {
                 // Both evaluations, whatever CAPSIM_MOMENTS says.
                 let mut out = vec![[f64::NAN; 4]; at];
                 let mut passes = vec![[f64::NAN; 4]; at];
+                let mut simd = vec![[f64::NAN; 4]; at];
                 runs_blocks(&src, &runs, &mut out);
                 runs_passes(&src, &runs, &mut passes);
+                // The copy compiled for this CPU's SIMD level, as the coupling calls it.
+                velocity_runs(&src, &runs, &mut simd);
                 for r in &runs {
                     for k in r.at..r.at + r.len {
-                        let (a, b) = (out[k], passes[k]);
-                        assert!(
-                            (0..3).all(|c| a[c].to_bits() == b[c].to_bits()),
-                            "{a:?} {b:?}"
-                        );
+                        for b in [passes[k], simd[k]] {
+                            let a = out[k];
+                            assert!(
+                                (0..3).all(|c| a[c].to_bits() == b[c].to_bits()),
+                                "{a:?} {b:?}"
+                            );
+                        }
                     }
                 }
                 for r in &runs {

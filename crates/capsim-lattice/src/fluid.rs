@@ -1471,13 +1471,15 @@ const STATS_CHUNK: usize = 64;
 /// F/2)/ρ, in f64 with the sums over i = 0..19 in order.
 ///
 /// One pass per population and per non-zero component, each a loop over the nodes that
-/// vectorizes (structure of arrays), then ρ and |u| lane by lane. Session 13: the stats of
-/// the d0 = 32 half tube (407 360 nodes, two threads) fell from 5.8–6.0 ms to 3.4–3.5 ms with
-/// the sums alone (`examples/stats`); the array-of-structures form multiplied by every c_ia,
-/// zeros included, and divided node by node. The terms with c_ia = 0 are left out and
-/// c_ia = ±1 is an add or a subtract: the same values as `collision::moments` and
-/// `density_velocity` bit for bit (0·g is an exact zero, which changes no sum, and c·g = ±g
-/// exactly), except for the sign of an exact zero sum.
+/// vectorizes (structure of arrays), then ρ and |u| lane by lane. Session 13, the stats of
+/// the d0 = 32 half tube (407 360 nodes, two threads, best of 40 calls, `examples/stats`):
+/// 5.84–6.03 ms in the array-of-structures form, which multiplied by every c_ia, zeros
+/// included, and divided node by node; 3.36–3.39 ms with these sums and ρ, |u| still node by
+/// node; 3.24–3.25 ms with both here. The terms with c_ia = 0 are left out and c_ia = ±1 is
+/// an add or a subtract: the same values as `collision::moments` and `density_velocity` bit
+/// for bit for finite populations (0·g is an exact zero, which changes no sum that starts
+/// at +0, and c·g = ±g exactly). A non-finite population makes ρ non-finite either way, so
+/// `FieldStats::finite` is the same.
 #[inline(always)]
 fn stats_chunk_impl<T: Real>(
     f: &[T],
