@@ -6,7 +6,7 @@
 //! - [`fmu_sim`]: the simulator that runs an FMU through `fmi2-host` (one fresh instance
 //!   per run; parallel runs share the loaded library).
 //! - [`cache`]: the JSON-lines cache keyed by every input of a run.
-//! - [`search`]: baseline T*_steady, the parallel log-spaced scan, argmin's BrentOpt in the
+//! - [`search`](mod@search): baseline T*_steady, the parallel log-spaced scan, argmin's BrentOpt in the
 //!   best bracket, and the amplitude × frequency sweep.
 //! - [`report`]: `evaluations.csv`, `result.json` and the SVG plots.
 //!

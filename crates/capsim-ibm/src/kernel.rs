@@ -142,7 +142,7 @@ impl Kernel {
     }
 
     /// [`Kernel::weights`] and [`Kernel::weight_derivatives`] at once, bit for bit (for the
-    /// Peskin kernel one square root and one division for the whole row: [`peskin4_row`]).
+    /// Peskin kernel one square root and one division for the whole row: `peskin4_row`).
     #[inline]
     pub fn weights_and_derivatives(self, x: f64) -> (i64, [f64; MAX_SUPPORT], [f64; MAX_SUPPORT]) {
         let first = floor_i64(x - self.half_width()) + 1;

@@ -11,7 +11,7 @@ use crate::error::IbmError;
 use crate::kernel::Kernel;
 use crate::spread::{SpreadBox, SpreadPlan};
 
-/// Scratch buffers for [`crate::interpolate`], [`crate::spread`] and
+/// Scratch buffers for [`crate::interpolate()`], [`crate::spread()`] and
 /// [`crate::advect_markers`]. Memory: about 33 bytes per node of the velocity cache's box
 /// (the markers' support plus a margin: 64 000 nodes at d0 = 32), 8 bytes per row of the
 /// spreading's box, 16 (f32) or 32 (f64) bytes per node of one box z-plane per thread,
@@ -52,7 +52,7 @@ impl Scratch {
         }
     }
 
-    /// Number of fluid nodes in the rows written by [`crate::spread`] since the last
+    /// Number of fluid nodes in the rows written by [`crate::spread()`] since the last
     /// [`crate::clear_spread`] (each row's span from its first to its last node written, so
     /// at least the nodes that received force; a node of a row left by a rebuilt box can
     /// count twice).

@@ -1,9 +1,9 @@
 //! The fused stream–collide sweep (AA pattern, in place) and the wall passes.
 //!
 //! # AA pattern (Bailey et al. 2009; Wittmann et al. 2013)
-//! One population array F[i][n] (structure of arrays, slot stride = box nodes).
+//! One population array F\[i\]\[n\] (structure of arrays, slot stride = box nodes).
 //!
-//! * **Even step**, node n: read g_i = F[i][n], collide, write g*_i to F[ī][n]
+//! * **Even step**, node n: read g_i = F\[i\]\[n\], collide, write g*_i to F\[ī\]\[n\]
 //!   (purely local).
 //! * **Odd step**, node n: read g_i = F[ī][n − c_i] (the post-collision value that the
 //!   neighbour left there), collide, write g*_i to F[i][n + c_i].
@@ -35,7 +35,7 @@
 //! balances inertia or pressure is not corrected (measured in the Womersley case). All inputs are
 //! post-collision values of the step just taken, so a separate pass over the wall links
 //! runs after every sweep (never inside the bulk loop): after an odd step it writes
-//! F[i][m]; after an even step it writes the value into the solid node's slot F[ī][s],
+//! F\[i\]\[m\]; after an even step it writes the value into the solid node's slot F\[ī\]\[s\],
 //! which is exactly where the next odd step of m reads it. Neither pass reads a location
 //! it writes, so both run in parallel in any order.
 //!

@@ -117,13 +117,13 @@ pub struct TubeUnitsInput {
 pub struct TubeUnits {
     /// The input this was derived from.
     pub input: TubeUnitsInput,
-    /// Capsule radius a0 = N/2 [Δx].
+    /// Capsule radius a0 = N/2 \[Δx\].
     pub a0: f64,
-    /// Tube radius R = a0 / (a0/R) [Δx].
+    /// Tube radius R = a0 / (a0/R) \[Δx\].
     pub radius: f64,
     /// Kinematic viscosity ν = u·2R/Re [Δx²/Δt].
     pub nu: f64,
-    /// BGK/TRT symmetric relaxation time τ = 3ν + 1/2 [Δt].
+    /// BGK/TRT symmetric relaxation time τ = 3ν + 1/2 \[Δt\].
     pub tau: f64,
     /// Steady body-force density G0 = |∇p0| = 4 ν u / R² [ρ0 Δx/Δt²].
     pub body_force: f64,
@@ -262,7 +262,7 @@ pub fn poiseuille_force_for_umax(umax: f64, radius: f64, nu: f64) -> f64 {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PhysicalScales {
-    /// Capsule diameter d0 [m] (paper: 8 µm).
+    /// Capsule diameter d0 \[m\] (paper: 8 µm).
     pub capsule_diameter_m: f64,
     /// Suspending-fluid dynamic viscosity µ0 [Pa s] (plasma ≈ 1.2 mPa s).
     pub viscosity_pa_s: f64,
@@ -298,15 +298,15 @@ impl PhysicalScales {
 /// Lattice spacing, time step and velocity scale in SI units.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PhysicalUnits {
-    /// Lattice spacing Δx [m].
+    /// Lattice spacing Δx \[m\].
     pub dx_m: f64,
-    /// Time step Δt [s].
+    /// Time step Δt \[s\].
     pub dt_s: f64,
     /// Centreline velocity of the unperturbed flow Vmax [m/s].
     pub vmax_m_s: f64,
     /// Mean shear rate γ̇m [1/s].
     pub shear_rate_per_s: f64,
-    /// Tube diameter D [m].
+    /// Tube diameter D \[m\].
     pub tube_diameter_m: f64,
 }
 
