@@ -152,8 +152,54 @@ impl Frame {
     /// (unwrapped lattice coordinates) with `width` nodes per axis: [`OUTSIDE`] for a
     /// bounded coordinate outside the lattice, `None` when a lattice node of the support is
     /// not in the box.
+    ///
+    /// Every axis whose support lies inside the lattice and inside the box without a wrap of
+    /// either (almost every marker) takes l = l0 + i directly; the others the general loop
+    /// ([`Frame::support_general`]), with the same result (test
+    /// `support_fast_path_is_the_general_loop`). Session 13: it is computed three times per
+    /// marker and step (marking, interpolation, spreading).
     #[inline]
     pub fn support(
+        &self,
+        geom: &Geometry,
+        f: [i64; 3],
+        width: usize,
+    ) -> Option<[[usize; MAX_SUPPORT]; 3]> {
+        let (size, periodic) = axes(geom);
+        let mut l = [[OUTSIDE; MAX_SUPPORT]; 3];
+        for a in 0..3 {
+            let n = size[a] as i64;
+            // The first lattice coordinate (wrapped on a periodic axis, without a division
+            // in the common case), then its box coordinate.
+            let c0 = if (0..n).contains(&f[a]) {
+                f[a]
+            } else if periodic[a] {
+                f[a].rem_euclid(n)
+            } else {
+                return self.support_general(geom, f, width);
+            };
+            let (o, e) = (self.origin[a] as i64, self.extent[a] as i64);
+            let w = width as i64;
+            let l0 = if c0 >= o {
+                c0 - o
+            } else if c0 + w <= o {
+                c0 + n - o
+            } else {
+                return self.support_general(geom, f, width);
+            };
+            if c0 + w > n || l0 + w > e {
+                return self.support_general(geom, f, width);
+            }
+            for (i, li) in l[a].iter_mut().take(width).enumerate() {
+                *li = l0 as usize + i;
+            }
+        }
+        Some(l)
+    }
+
+    /// [`Frame::support`] node by node, for any support (bounded coordinates outside the
+    /// lattice, wraps of the lattice or the box).
+    pub(crate) fn support_general(
         &self,
         geom: &Geometry,
         f: [i64; 3],
@@ -180,5 +226,47 @@ impl Frame {
             }
         }
         Some(l)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The fast path of `Frame::support` gives the general loop's result for every first
+    /// index around the box and the lattice (inside, across the box's edges and origin,
+    /// across the periodic seam, outside the bounded axes), several boxes, widths 2–4, in a
+    /// tube (z periodic) and a channel (y and z periodic).
+    #[test]
+    fn support_fast_path_is_the_general_loop() {
+        let tube = Geometry::tube(6.0, [0.3, 0.2], 10).unwrap();
+        let channel = Geometry::channel(9, 8, 10, [0.0; 3], [0.0; 3]).unwrap();
+        let mut checked = 0;
+        for geom in [&tube, &channel] {
+            let (size, _) = axes(geom);
+            for (origin, extent) in [
+                ([2, 1, 0], [7, 9, 10]),
+                ([0, 0, 7], [size[0], size[1], 6]),
+                ([3, 5, 8], [6, 4, 5]),
+            ] {
+                let frame = Frame { origin, extent };
+                for width in 2..=4 {
+                    for fx in -3..size[0] as i64 + 2 {
+                        for fy in -3..size[1] as i64 + 2 {
+                            for fz in -13..size[2] as i64 + 13 {
+                                let f = [fx, fy, fz];
+                                assert_eq!(
+                                    frame.support(geom, f, width),
+                                    frame.support_general(geom, f, width),
+                                    "{origin:?} {extent:?} {f:?} {width}"
+                                );
+                                checked += 1;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        assert!(checked > 10_000);
     }
 }
