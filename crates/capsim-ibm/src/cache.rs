@@ -361,41 +361,26 @@ impl NodeCache {
         let mut dacc = [[0.0; 4]; 3];
         let mut near_wall = false;
         let mut solid = false;
-        for k in 0..W {
-            for j in 0..W {
-                let wjk = s.w[1][j] * s.w[2][k];
-                // The x of a support are consecutive: one slice per row.
-                let at = ex * (l[1][j] + ey * l[2][k]) + l[0][0];
-                let e: &[[f64; 4]; W] = self.entries[at..at + W].try_into().expect("W entries");
-                let mut r = [0.0; 4];
-                let mut rd = [0.0; 4];
-                for i in 0..W {
-                    for c in 0..4 {
-                        r[c] += s.w[0][i] * e[i][c];
-                    }
-                    if GRAD {
-                        for c in 0..4 {
-                            rd[c] += dw[0][i] * e[i][c];
-                        }
-                    }
-                    if e[i][3] == 0.0 {
-                        solid = true;
-                        near_wall |= s.w[0][i] * wjk > 0.0;
-                    }
-                }
-                for c in 0..4 {
-                    acc[c] += wjk * r[c];
-                }
-                if GRAD {
-                    let (gy, gz) = (dw[1][j] * s.w[2][k], s.w[1][j] * dw[2][k]);
-                    for c in 0..4 {
-                        dacc[0][c] += wjk * rd[c];
-                        dacc[1][c] += gy * r[c];
-                        dacc[2][c] += gz * r[c];
-                    }
+        #[cfg(target_arch = "x86_64")]
+        if GRAD && W == 4 && has_avx2() {
+            let mut at = [0usize; 16];
+            for k in 0..4 {
+                for j in 0..4 {
+                    at[4 * k + j] = ex * (l[1][j] + ey * l[2][k]) + l[0][0];
                 }
             }
+            assert!(
+                at.iter().all(|&a| a + 4 <= self.entries.len()),
+                "support in the box"
+            );
+            // SAFETY: the CPU has AVX2 (checked); every row's 4 entries are in bounds.
+            (acc, dacc, solid, near_wall) =
+                unsafe { rows4_grad_avx2(&self.entries, &at, &s.w, dw) };
+        } else {
+            self.rows_plain::<GRAD, W>(s, l, dw, &mut acc, &mut dacc, &mut solid, &mut near_wall);
         }
+        #[cfg(not(target_arch = "x86_64"))]
+        self.rows_plain::<GRAD, W>(s, l, dw, &mut acc, &mut dacc, &mut solid, &mut near_wall);
         if solid && !solid_ok {
             return None;
         }
@@ -425,6 +410,59 @@ impl NodeCache {
                 (Vec3::new(v[0], v[1], v[2]), grad)
             }
         })
+    }
+
+    /// The row sums of [`NodeCache::sum_fast`] in plain Rust (any width, with or without the
+    /// gradient): per support row R = Σ_i φ_i e_i (and R′ with φ′), accumulated as documented
+    /// there; `solid` if a support node is solid, `near_wall` if one has a positive weight.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn rows_plain<const GRAD: bool, const W: usize>(
+        &self,
+        s: &Stencil,
+        l: &[[usize; crate::kernel::MAX_SUPPORT]; 3],
+        dw: &[[f64; crate::kernel::MAX_SUPPORT]; 3],
+        acc: &mut [f64; 4],
+        dacc: &mut [[f64; 4]; 3],
+        solid: &mut bool,
+        near_wall: &mut bool,
+    ) {
+        let [ex, ey, _] = self.frame.extent;
+        for k in 0..W {
+            for j in 0..W {
+                let wjk = s.w[1][j] * s.w[2][k];
+                // The x of a support are consecutive: one slice per row.
+                let at = ex * (l[1][j] + ey * l[2][k]) + l[0][0];
+                let e: &[[f64; 4]; W] = self.entries[at..at + W].try_into().expect("W entries");
+                let mut r = [0.0; 4];
+                let mut rd = [0.0; 4];
+                for i in 0..W {
+                    for c in 0..4 {
+                        r[c] += s.w[0][i] * e[i][c];
+                    }
+                    if GRAD {
+                        for c in 0..4 {
+                            rd[c] += dw[0][i] * e[i][c];
+                        }
+                    }
+                    if e[i][3] == 0.0 {
+                        *solid = true;
+                        *near_wall |= s.w[0][i] * wjk > 0.0;
+                    }
+                }
+                for c in 0..4 {
+                    acc[c] += wjk * r[c];
+                }
+                if GRAD {
+                    let (gy, gz) = (dw[1][j] * s.w[2][k], s.w[1][j] * dw[2][k]);
+                    for c in 0..4 {
+                        dacc[0][c] += wjk * rd[c];
+                        dacc[1][c] += gy * r[c];
+                        dacc[2][c] += gz * r[c];
+                    }
+                }
+            }
+        }
     }
 
     /// The sum of [`NodeCache::interpolate_one`] for any wall rule and support: fluid and
@@ -848,4 +886,129 @@ pub(crate) fn has_avx2() -> bool {
 /// one-thread simulation (the FMU's default) spawns no thread at all.
 pub(crate) fn in_rayon_pool() -> bool {
     rayon::current_thread_index().is_some()
+}
+
+/// The row sums of [`NodeCache::sum_fast`] for the 4-point kernel with the gradient, in AVX2
+/// registers: per row (j, k), R = Σ_i φ_i e_i and R′ = Σ_i φ′_i e_i, 4 lanes [ux, uy, uz, χ],
+/// each a multiply then an add in i order from +0 (no FMA), then acc += (φ_j φ_k) R,
+/// dacc_x += (φ_j φ_k) R′, dacc_y += (φ′_j φ_k) R, dacc_z += (φ_j φ′_k) R in row order: the
+/// operations of [`NodeCache::rows_plain`] lane for lane, so the same values bit for bit
+/// (test `avx2_rows_are_the_plain_rows`). `at[4k + j]` is the first entry of row (j, k); `w`
+/// and `dw` the stencil's weights and derivatives per axis. Returns (acc, dacc, solid,
+/// near_wall) as `rows_plain` leaves them. Session 13: LLVM's own vectorization of the plain
+/// loops mixed scalar, 2- and 4-lane operations with shuffles.
+///
+/// # Safety
+/// The CPU must have AVX2, and `entries[at[r] .. at[r] + 4]` must be in bounds.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::type_complexity)]
+unsafe fn rows4_grad_avx2(
+    entries: &[[f64; 4]],
+    at: &[usize; 16],
+    w: &[[f64; crate::kernel::MAX_SUPPORT]; 3],
+    dw: &[[f64; crate::kernel::MAX_SUPPORT]; 3],
+) -> ([f64; 4], [[f64; 4]; 3], bool, bool) {
+    use std::arch::x86_64::*;
+    let wx = [0, 1, 2, 3].map(|i| _mm256_set1_pd(w[0][i]));
+    let dwx = [0, 1, 2, 3].map(|i| _mm256_set1_pd(dw[0][i]));
+    let mut acc = _mm256_setzero_pd();
+    let mut dacc = [_mm256_setzero_pd(); 3];
+    let (mut solid, mut near_wall) = (false, false);
+    let p = entries.as_ptr() as *const f64;
+    for k in 0..4 {
+        for j in 0..4 {
+            let wjk = w[1][j] * w[2][k];
+            let row = p.add(4 * at[4 * k + j]);
+            let mut r = _mm256_setzero_pd();
+            let mut rd = _mm256_setzero_pd();
+            for i in 0..4 {
+                let e = _mm256_loadu_pd(row.add(4 * i));
+                r = _mm256_add_pd(r, _mm256_mul_pd(wx[i], e));
+                rd = _mm256_add_pd(rd, _mm256_mul_pd(dwx[i], e));
+                if *row.add(4 * i + 3) == 0.0 {
+                    solid = true;
+                    near_wall |= w[0][i] * wjk > 0.0;
+                }
+            }
+            let (gy, gz) = (dw[1][j] * w[2][k], w[1][j] * dw[2][k]);
+            acc = _mm256_add_pd(acc, _mm256_mul_pd(_mm256_set1_pd(wjk), r));
+            dacc[0] = _mm256_add_pd(dacc[0], _mm256_mul_pd(_mm256_set1_pd(wjk), rd));
+            dacc[1] = _mm256_add_pd(dacc[1], _mm256_mul_pd(_mm256_set1_pd(gy), r));
+            dacc[2] = _mm256_add_pd(dacc[2], _mm256_mul_pd(_mm256_set1_pd(gz), r));
+        }
+    }
+    let out = |v: __m256d| {
+        let mut a = [0.0; 4];
+        _mm256_storeu_pd(a.as_mut_ptr(), v);
+        a
+    };
+    (out(acc), dacc.map(out), solid, near_wall)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::interpolate::FluidVelocity;
+    use capsim_lattice::{Fluid, FluidConfig};
+
+    /// The AVX2 row sums give the plain rows' acc, dacc, solid and near_wall bit for bit, for
+    /// markers in the bulk and against the wall of a tube (solid support nodes), after a few
+    /// steps of a sheared flow with a force field.
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn avx2_rows_are_the_plain_rows() {
+        if !has_avx2() {
+            return;
+        }
+        let geom = Geometry::tube(9.0, [0.31, 0.27], 12).unwrap();
+        let mut fluid = Fluid::<f32>::new(geom.clone(), FluidConfig::default()).unwrap();
+        fluid.set_equilibrium(|x, y, z| {
+            let (x, y, z) = (x as f64, y as f64, z as f64);
+            [
+                1e-3 * (0.3 * y).sin(),
+                -2e-3 * (0.2 * z).cos(),
+                1e-2 * (1.0 + 0.05 * x),
+            ]
+        });
+        fluid.step([0.0, 0.0, 1e-5]);
+        // Markers on a ring from the axis to the wall (r/R up to 0.99), along z.
+        let positions: Vec<Vec3> = (0..200)
+            .map(|k| {
+                let t = k as f64 * 0.37;
+                let r = 8.9 * (k % 20) as f64 / 19.0;
+                Vec3::new(9.31 + r * t.cos(), 9.27 + r * t.sin(), 0.13 * k as f64)
+            })
+            .collect();
+        let params = IbmParams::default();
+        assert_eq!(params.kernel, Kernel::Peskin4);
+        let mut scratch = crate::scratch::Scratch::new(&geom, positions.len(), params.kernel);
+        let src = FluidVelocity::new(&fluid, [0.0, 0.0, 1e-5]);
+        scratch.cache.prepare(&src, &positions, &geom, &params);
+        let cache = &scratch.cache;
+        let (mut solid_seen, mut checked) = (0, 0);
+        for &p in &positions {
+            let (s, dw) = Stencil::with_derivatives(params.kernel, &geom, p);
+            let l = cache.frame.support(&geom, s.first, s.width).unwrap();
+            if !(0..4).all(|i| l[0][i] != OUTSIDE && l[1][i] != OUTSIDE) {
+                continue;
+            }
+            let (mut acc, mut dacc, mut solid, mut near) = ([0.0; 4], [[0.0; 4]; 3], false, false);
+            cache.rows_plain::<true, 4>(&s, &l, &dw, &mut acc, &mut dacc, &mut solid, &mut near);
+            let [ex, ey, _] = cache.frame.extent;
+            let at: [usize; 16] =
+                std::array::from_fn(|r| ex * (l[1][r % 4] + ey * l[2][r / 4]) + l[0][0]);
+            // SAFETY: AVX2 checked above; the rows are inside the box (support found).
+            let (a2, d2, s2, n2) = unsafe { rows4_grad_avx2(&cache.entries, &at, &s.w, &dw) };
+            let bits = |v: &[f64; 4]| v.map(f64::to_bits);
+            assert_eq!(bits(&acc), bits(&a2), "{p:?}");
+            for a in 0..3 {
+                assert_eq!(bits(&dacc[a]), bits(&d2[a]), "{p:?} {a}");
+            }
+            assert_eq!((solid, near), (s2, n2), "{p:?}");
+            solid_seen += solid as usize;
+            checked += 1;
+        }
+        assert!(checked > 150 && solid_seen > 10, "{checked} {solid_seen}");
+    }
 }
