@@ -45,37 +45,27 @@ use crate::interpolate::{FluidVelocity, NodeRun};
 /// Most runs per call (the caller batches a plane's runs; the bases live on the stack).
 pub(crate) const RUN_BATCH: usize = 256;
 
-/// Hint that `f[k]` (of `len` values at `f`) will be read soon (no effect on the values;
-/// out-of-range `k` is ignored).
+/// Hint that `f[k]` (of `len` values at `f`) will be read soon, with the cache-level hint
+/// `HINT` (`_MM_HINT_T0`: into L1; `_MM_HINT_T1`: into L2, for a run's 19 streams of lines,
+/// which would overflow L1's fill buffers). No effect on the values; out-of-range `k` is
+/// ignored.
 #[inline(always)]
-fn prefetch<T>(f: *const T, len: usize, k: usize) {
+fn prefetch<const HINT: i32, T>(f: *const T, len: usize, k: usize) {
     #[cfg(target_arch = "x86_64")]
     if k < len {
         // SAFETY: `_mm_prefetch` never faults, and the pointer is inside the storage.
-        unsafe {
-            use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
-            _mm_prefetch::<_MM_HINT_T0>(f.add(k) as *const i8);
-        }
+        unsafe { std::arch::x86_64::_mm_prefetch::<HINT>(f.add(k) as *const i8) }
     }
     #[cfg(not(target_arch = "x86_64"))]
     let _ = (f, len, k);
 }
 
-/// As [`prefetch`], into L2 only (a run's 19 streams of lines would overflow L1's fill
-/// buffers).
-#[inline(always)]
-fn prefetch_l2<T>(f: *const T, len: usize, k: usize) {
-    #[cfg(target_arch = "x86_64")]
-    if k < len {
-        // SAFETY: `_mm_prefetch` never faults, and the pointer is inside the storage.
-        unsafe {
-            use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T1};
-            _mm_prefetch::<_MM_HINT_T1>(f.add(k) as *const i8);
-        }
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = (f, len, k);
-}
+#[cfg(target_arch = "x86_64")]
+use std::arch::x86_64::{_MM_HINT_T0 as L1, _MM_HINT_T1 as L2};
+#[cfg(not(target_arch = "x86_64"))]
+const L1: i32 = 0;
+#[cfg(not(target_arch = "x86_64"))]
+const L2: i32 = 0;
 
 /// [`crate::VelocitySource::velocity_runs`] of the fluid (at most [`RUN_BATCH`] runs).
 pub(crate) fn velocity_runs<T: Real>(
@@ -158,8 +148,8 @@ fn runs_blocks<T: Real>(src: &FluidVelocity<'_, T>, runs: &[NodeRun], out: &mut 
         if let Some(ahead) = runs.get(k + AHEAD) {
             let b = bases(ahead);
             for &bi in &b {
-                prefetch_l2(f, f_len, bi);
-                prefetch_l2(f, f_len, bi + ahead.len - 1);
+                prefetch::<L2, T>(f, f_len, bi);
+                prefetch::<L2, T>(f, f_len, bi + ahead.len - 1);
             }
             ring[(k + AHEAD) % (AHEAD + 1)] = b;
         }
@@ -302,8 +292,8 @@ fn runs_passes<T: Real>(src: &FluidVelocity<'_, T>, runs: &[NodeRun], out: &mut 
             // Prefetch run k of the next pass while this one is summed, one run at a time
             // (a burst of all of them fills the line-fill buffers and stalls).
             if i + 1 < Q {
-                prefetch(f, f_len, next[k]);
-                prefetch(f, f_len, next[k] + r.len - 1);
+                prefetch::<L1, T>(f, f_len, next[k]);
+                prefetch::<L1, T>(f, f_len, next[k] + r.len - 1);
             }
             let sums = &mut out[r.at..r.at + r.len];
             for (s, &g) in sums.iter_mut().zip(load(b, r.len)) {

@@ -1529,31 +1529,30 @@ fn stats_chunk_impl<T: Real>(
     }
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512vl,avx512dq,avx512bw,avx2")]
-unsafe fn stats_chunk_avx512<T: Real>(
-    f: &[T],
-    bases: &[usize; Q],
-    len: usize,
-    field: Option<[&[T]; 3]>,
-    uniform: [f64; 3],
-    sums: &mut [[f64; STATS_CHUNK]; 4],
-) {
-    stats_chunk_impl(f, bases, len, field, uniform, sums)
+/// One `#[target_feature]` copy of [`stats_chunk_impl`] per instruction set (as the sweep's
+/// `sweep_rows_for`): the body is `#[inline(always)]`, so each copy is vectorized for its
+/// features.
+macro_rules! stats_chunk_for {
+    ($name:ident, $features:literal) => {
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = $features)]
+        unsafe fn $name<T: Real>(
+            f: &[T],
+            bases: &[usize; Q],
+            len: usize,
+            field: Option<[&[T]; 3]>,
+            uniform: [f64; 3],
+            sums: &mut [[f64; STATS_CHUNK]; 4],
+        ) {
+            stats_chunk_impl(f, bases, len, field, uniform, sums)
+        }
+    };
 }
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn stats_chunk_avx2<T: Real>(
-    f: &[T],
-    bases: &[usize; Q],
-    len: usize,
-    field: Option<[&[T]; 3]>,
-    uniform: [f64; 3],
-    sums: &mut [[f64; STATS_CHUNK]; 4],
-) {
-    stats_chunk_impl(f, bases, len, field, uniform, sums)
-}
+stats_chunk_for!(
+    stats_chunk_avx512,
+    "avx512f,avx512vl,avx512dq,avx512bw,avx2"
+);
+stats_chunk_for!(stats_chunk_avx2, "avx2");
 
 /// [`stats_chunk_impl`] compiled for `simd`.
 fn stats_chunk<T: Real>(

@@ -48,14 +48,22 @@ pub fn volume(positions: &[Vec3], triangles: &[[usize; 3]]) -> f64 {
     let o = positions.first().copied().unwrap_or(Vec3::ZERO);
     let mut v = 0.0;
     for t in triangles {
-        let (a, b, c) = (
-            positions[t[0]] - o,
-            positions[t[1]] - o,
-            positions[t[2]] - o,
-        );
+        let (a, b, c) = corners(positions, t, o);
         v += a.dot(b.cross(c));
     }
     v / 6.0
+}
+
+/// The corners of triangle `t` relative to `o` (the first node, which keeps the products of
+/// the volume sums small): the shared first step of the triangle sums here and in the
+/// volume module.
+#[inline(always)]
+pub(crate) fn corners(positions: &[Vec3], t: &[usize; 3], o: Vec3) -> (Vec3, Vec3, Vec3) {
+    (
+        positions[t[0]] - o,
+        positions[t[1]] - o,
+        positions[t[2]] - o,
+    )
 }
 
 /// Enclosed volume and centroid only (cheaper than [`moments`]): `(V, x̄)`.
@@ -64,11 +72,7 @@ pub fn volume_centroid(positions: &[Vec3], triangles: &[[usize; 3]]) -> (f64, Ve
     let mut v6 = 0.0;
     let mut first = Vec3::ZERO;
     for t in triangles {
-        let (a, b, c) = (
-            positions[t[0]] - o,
-            positions[t[1]] - o,
-            positions[t[2]] - o,
-        );
+        let (a, b, c) = corners(positions, t, o);
         let w = a.dot(b.cross(c));
         v6 += w;
         first += (a + b + c) * w;
@@ -94,11 +98,7 @@ pub fn centroid(positions: &[Vec3], triangles: &[[usize; 3]]) -> Vec3 {
     let mut v = 0.0;
     let mut first = Vec3::ZERO;
     for t in triangles {
-        let (a, b, c) = (
-            positions[t[0]] - o,
-            positions[t[1]] - o,
-            positions[t[2]] - o,
-        );
+        let (a, b, c) = corners(positions, t, o);
         let vt = a.dot(b.cross(c)) / 6.0;
         v += vt;
         first += (a + b + c) * (vt / 4.0);
@@ -113,11 +113,7 @@ pub fn moments(positions: &[Vec3], triangles: &[[usize; 3]]) -> Moments {
     let mut first = Vec3::ZERO;
     let mut m = [[0.0; 3]; 3];
     for t in triangles {
-        let (a, b, c) = (
-            positions[t[0]] - o,
-            positions[t[1]] - o,
-            positions[t[2]] - o,
-        );
+        let (a, b, c) = corners(positions, t, o);
         let vt = a.dot(b.cross(c)) / 6.0;
         let s = a + b + c;
         v += vt;

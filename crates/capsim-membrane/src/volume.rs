@@ -14,7 +14,7 @@
 //! E_V = k_V (V − V0)²/(2 V0),  F_n = −k_V (V/V0 − 1) ∂V/∂x_n  (physics.md §4).
 
 use crate::error::MembraneError;
-use crate::geometry::{volume, volume_centroid};
+use crate::geometry::{corners, volume, volume_centroid};
 use crate::vec3::Vec3;
 use serde::Serialize;
 
@@ -26,11 +26,7 @@ const MAX_NEWTON: usize = 50;
 pub fn volume_gradient(gradient: &mut [Vec3], positions: &[Vec3], triangles: &[[usize; 3]]) {
     let o = positions.first().copied().unwrap_or(Vec3::ZERO);
     for t in triangles {
-        let (a, b, c) = (
-            positions[t[0]] - o,
-            positions[t[1]] - o,
-            positions[t[2]] - o,
-        );
+        let (a, b, c) = corners(positions, t, o);
         gradient[t[0]] += b.cross(c) / 6.0;
         gradient[t[1]] += c.cross(a) / 6.0;
         gradient[t[2]] += a.cross(b) / 6.0;
@@ -68,11 +64,7 @@ pub fn volume_penalty_forces_over(
     let o = positions.first().copied().unwrap_or(Vec3::ZERO);
     let s = k / 6.0;
     for t in elements.map(|e| &triangles[e]) {
-        let (a, b, c) = (
-            positions[t[0]] - o,
-            positions[t[1]] - o,
-            positions[t[2]] - o,
-        );
+        let (a, b, c) = corners(positions, t, o);
         forces[t[0]] += b.cross(c) * s;
         forces[t[1]] += c.cross(a) * s;
         forces[t[2]] += a.cross(b) * s;
@@ -121,11 +113,7 @@ fn volume_centroid_gradient(
     let mut v6 = 0.0;
     let mut first = Vec3::ZERO;
     for t in triangles {
-        let (a, b, c) = (
-            positions[t[0]] - o,
-            positions[t[1]] - o,
-            positions[t[2]] - o,
-        );
+        let (a, b, c) = corners(positions, t, o);
         let bc = b.cross(c);
         let w = a.dot(bc);
         v6 += w;
@@ -173,11 +161,7 @@ pub fn correct_volume(
     let go = gradient[0];
     let (mut c0, mut c1, mut c2, mut c3) = (0.0, 0.0, 0.0, 0.0);
     for t in triangles {
-        let (a, b, c) = (
-            positions[t[0]] - o,
-            positions[t[1]] - o,
-            positions[t[2]] - o,
-        );
+        let (a, b, c) = corners(positions, t, o);
         let (ga, gb, gc) = (
             gradient[t[0]] - go,
             gradient[t[1]] - go,
