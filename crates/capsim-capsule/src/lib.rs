@@ -332,8 +332,15 @@ impl WallRepulsion {
         if self.range <= 0.0 {
             return;
         }
+        // A node whose squared distance from the axis is clearly below (R − d_c)² cannot be
+        // in range: it skips the exact `hypot` (most nodes; the result is the same).
+        let inner = (self.radius - self.range).max(0.0);
+        let clear = inner * inner * (1.0 - 1e-9);
         for (f, p) in forces.iter_mut().zip(positions) {
             let (dx, dy) = (p.x - self.axis[0], p.y - self.axis[1]);
+            if dx * dx + dy * dy < clear {
+                continue;
+            }
             let rho = dx.hypot(dy);
             let d = self.radius - rho;
             if d < self.range && rho > 0.0 {
@@ -561,7 +568,7 @@ fn forces_and_spread<T: Real>(
     times: &mut PhaseTimes,
 ) -> Result<(), CapsuleError> {
     let t1 = std::time::Instant::now();
-    membrane.correct_volume(state.positions, state.workspace, true)?;
+    membrane.correct_volume_unreported(state.positions, state.workspace, true)?;
     let t2 = std::time::Instant::now();
     // A half domain spreads the moving markers' forces only: the elements touching them.
     match state.mirror.as_deref().and_then(|m| m.elements.as_ref()) {
@@ -621,6 +628,11 @@ struct SplitCoupling<'a, 'b> {
     times: PhaseTimes,
     result: Result<(), CapsuleError>,
     evaluate_beside: bool,
+    /// The positions before the markers move (the per-step speed check), copied in the
+    /// concurrent phase.
+    previous: &'a mut Vec<Vec3>,
+    /// The step's bookkeeping, computed in the concurrent phase once the markers are final.
+    track: Option<StepTrack>,
 }
 
 impl SplitCoupling<'_, '_> {
@@ -652,6 +664,8 @@ impl<T: Real> Overlap<T> for SplitCoupling<'_, '_> {
             return;
         }
         let t0 = std::time::Instant::now();
+        self.previous.clear();
+        self.previous.extend_from_slice(self.state.positions);
         // The moving markers as `evaluate` gathered them (nothing moved since).
         let (positions, scratch) = self.state.moving(false);
         let moved = advect_prepared(
@@ -681,7 +695,56 @@ impl<T: Real> Overlap<T> for SplitCoupling<'_, '_> {
                 &mut self.times,
             ),
         };
+        if self.result.is_ok() {
+            self.track = Some(StepTrack::of(
+                self.membrane,
+                self.previous,
+                self.state.positions,
+            ));
+        }
     }
+}
+
+/// What a step's bookkeeping needs from the final marker positions X^{n+1}: the largest
+/// marker displacement over the step beyond the divergence limit (the speed check) and the
+/// centroid (the migration tracking). A split step computes it on the coupling's thread
+/// beside the sweep, where it costs the step about 0.37 of its time instead of all of it
+/// (docs/performance.md, session 13); the values are the same either way.
+#[derive(Debug, Clone, Copy)]
+struct StepTrack {
+    /// Largest |X^{n+1} − X^n| above [`capsim_lattice::fluid::DIVERGENCE_SPEED`] (Δx; 0 if
+    /// none, NaN if a displacement is not finite).
+    worst_jump: f64,
+    /// [`Membrane::centroid`] of X^{n+1} (Δx).
+    centroid: Vec3,
+}
+
+impl StepTrack {
+    fn of(membrane: &Membrane, previous: &[Vec3], positions: &[Vec3]) -> StepTrack {
+        StepTrack {
+            worst_jump: worst_marker_jump(positions, previous),
+            centroid: membrane.centroid(positions),
+        }
+    }
+}
+
+/// The largest marker displacement from `previous` to `positions` above the lattice
+/// divergence speed (a node that jumps more than 0.3 Δx in one step is an explicit-coupling
+/// blow-up): 0 if none, NaN if a displacement is not finite.
+fn worst_marker_jump(positions: &[Vec3], previous: &[Vec3]) -> f64 {
+    let limit = capsim_lattice::fluid::DIVERGENCE_SPEED;
+    let mut worst = 0.0f64;
+    for (p, q) in positions.iter().zip(previous) {
+        let d = *p - *q;
+        let d2 = d.x * d.x + d.y * d.y + d.z * d.z;
+        if d2.is_nan() {
+            return f64::NAN;
+        }
+        if d2 > limit * limit {
+            worst = worst.max(d2.sqrt());
+        }
+    }
+    worst
 }
 
 /// Whether a split step with a thread pool evaluates the node velocities beside the sweep
@@ -1663,8 +1726,10 @@ impl<T: Real> CapsuleInTube<T> {
             &self.geom,
             &self.positions,
         );
-        self.previous.clear();
-        self.previous.extend_from_slice(&self.positions);
+        if held.is_none() {
+            self.previous.clear();
+            self.previous.extend_from_slice(&self.positions);
+        }
         let mut state = CoupledState {
             positions: &mut self.positions,
             forces: &mut self.forces,
@@ -1684,6 +1749,8 @@ impl<T: Real> CapsuleInTube<T> {
                 times: PhaseTimes::default(),
                 result: Ok(()),
                 evaluate_beside: self.fluid.thread_pool().is_some() && evaluate_beside_sweep(),
+                previous: &mut self.previous,
+                track: None,
             };
             let t = self.fluid.step_overlapped(force, held, &mut work);
             let w = work.times;
@@ -1711,7 +1778,7 @@ impl<T: Real> CapsuleInTube<T> {
                     self.times.split.add(&t);
                 }
             }
-            work.result
+            work.result.map(|()| work.track)
         } else {
             self.fluid.step(force);
             self.times.fluid += t0.elapsed().as_secs_f64();
@@ -1727,8 +1794,9 @@ impl<T: Real> CapsuleInTube<T> {
                 Some(&repulsion),
                 &mut self.times,
             )
+            .map(|()| None)
         };
-        result.map_err(|e| match e {
+        let track = result.map_err(|e| match e {
             CapsuleError::Membrane(m) => CapsuleError::Diverged {
                 step,
                 gamma_t,
@@ -1739,8 +1807,10 @@ impl<T: Real> CapsuleInTube<T> {
             other => other,
         })?;
         self.steps += 1;
-        self.check_marker_speed()?;
-        self.track_migration();
+        let track =
+            track.unwrap_or_else(|| StepTrack::of(&self.membrane, &self.previous, &self.positions));
+        self.check_marker_speed(track.worst_jump)?;
+        self.track_migration(track.centroid);
         if self.indicator.is_some()
             && self
                 .steps
@@ -1887,20 +1957,9 @@ impl<T: Real> CapsuleInTube<T> {
     /// Every step: no membrane node may move faster than the lattice divergence speed (a
     /// node that jumps more than 0.3 Δx in one step is an explicit-coupling blow-up; caught
     /// here, it is reported as such, before it wrecks the fluid).
-    fn check_marker_speed(&self) -> Result<(), CapsuleError> {
+    /// `worst`: [`worst_marker_jump`] of the step.
+    fn check_marker_speed(&self, worst: f64) -> Result<(), CapsuleError> {
         let limit = capsim_lattice::fluid::DIVERGENCE_SPEED;
-        let mut worst = 0.0f64;
-        for (p, q) in self.positions.iter().zip(&self.previous) {
-            let d = *p - *q;
-            let d2 = d.x * d.x + d.y * d.y + d.z * d.z;
-            if d2.is_nan() {
-                worst = f64::NAN;
-                break;
-            }
-            if d2 > limit * limit {
-                worst = worst.max(d2.sqrt());
-            }
-        }
         if worst == 0.0 {
             return Ok(());
         }
@@ -1986,15 +2045,20 @@ impl<T: Real> CapsuleInTube<T> {
 
     /// Radial position r/R of the centroid now.
     pub fn r_over_r(&self) -> f64 {
-        let c = self.membrane.centroid(&self.positions);
+        self.radial_position(self.membrane.centroid(&self.positions))
+    }
+
+    /// r/R of a centroid `c` (Δx).
+    fn radial_position(&self, c: Vec3) -> f64 {
         (c.x - self.axis[0]).hypot(c.y - self.axis[1]) / self.units.radius
     }
 
     /// Migration detection after every step: the first downward crossing of the threshold,
     /// interpolated linearly between the two steps around it (so T* is continuous in the
     /// parameters, not quantized to output intervals).
-    fn track_migration(&mut self) {
-        let (t1, r1) = (self.gamma_t(), self.r_over_r());
+    /// `centroid`: [`Membrane::centroid`] of the positions after the step.
+    fn track_migration(&mut self, centroid: Vec3) {
+        let (t1, r1) = (self.gamma_t(), self.radial_position(centroid));
         if self.migration_time.is_none() {
             let thr = self.params.migration_threshold;
             let (t0, r0) = self.last;

@@ -41,11 +41,12 @@
 use capsim_lattice::{Geometry, Shape};
 use capsim_membrane::Vec3;
 use rayon::prelude::*;
+use std::mem::MaybeUninit;
 
 use crate::frame::{axes, first, Frame};
 use crate::interpolate::{IbmParams, InterpolationReport, NodeRun, VelocitySource, WallTreatment};
 use crate::kernel::Kernel;
-use crate::stencil::{wall_velocity, Stencil, OUTSIDE};
+use crate::stencil::{wall_velocity, Weights, OUTSIDE};
 
 /// Markers per parallel task (a marker costs ~0.2-1 µs; below this rayon's overhead shows).
 const MARKER_CHUNK: usize = 64;
@@ -63,6 +64,15 @@ use crate::moments::RUN_BATCH;
 
 /// A source's [`VelocitySource::velocity_runs`] as the evaluation calls it.
 type RunEval<'a> = &'a dyn Fn(&[NodeRun], &mut [[f64; 4]]);
+
+/// The first `queued` runs of a batch, every one of them written.
+#[inline(always)]
+pub(crate) fn batch(runs: &[MaybeUninit<NodeRun>], queued: usize) -> &[NodeRun] {
+    let init = &runs[..queued];
+    // SAFETY: the caller wrote slots 0..queued (`MaybeUninit<NodeRun>` has the layout of
+    // `NodeRun`).
+    unsafe { std::slice::from_raw_parts(init.as_ptr().cast::<NodeRun>(), init.len()) }
+}
 
 /// The velocity cache of a [`crate::Scratch`].
 #[derive(Debug, Default, Clone)]
@@ -212,7 +222,10 @@ impl NodeCache {
                           eval: RunEval<'_>| {
             let z = frame.lattice(2, lz, size[2]);
             let mut count = 0;
-            let mut runs = [NodeRun::default(); RUN_BATCH];
+            // Not zeroed: a plane fills a few dozen of the 256 slots (12 kB zeroed per plane
+            // and step was 0.5 M instructions of memset per step at d0 = 32), and only the
+            // first `queued`, each written just before, are ever read (`batch`).
+            let mut runs = [const { MaybeUninit::<NodeRun>::uninit() }; RUN_BATCH];
             let mut queued = 0;
             let flush = |runs: &[NodeRun], entries: &mut [[f64; 4]]| {
                 eval(runs, entries);
@@ -244,15 +257,15 @@ impl NodeCache {
                         let len = (bits >> s).trailing_ones() as usize;
                         let lx = 64 * w + s;
                         let x = frame.origin[0] + lx;
-                        runs[queued] = NodeRun {
+                        runs[queued].write(NodeRun {
                             node: geom.index(x, y, z),
                             coords: [x, y, z],
                             len,
                             at: ly * ex + lx,
-                        };
+                        });
                         queued += 1;
                         if queued == RUN_BATCH {
-                            flush(&runs, entries);
+                            flush(batch(&runs, queued), entries);
                             queued = 0;
                         }
                         bits &= if s + len == 64 { 0 } else { !0u64 << (s + len) };
@@ -260,7 +273,7 @@ impl NodeCache {
                 }
             }
             if queued > 0 {
-                flush(&runs[..queued], entries);
+                flush(batch(&runs, queued), entries);
             }
             count
         };
@@ -306,10 +319,10 @@ impl NodeCache {
         report: &mut InterpolationReport,
     ) -> (Vec3, [Vec3; 3]) {
         let (s, dw) = if GRAD {
-            Stencil::with_derivatives(params.kernel, geom, p)
+            Weights::with_derivatives(params.kernel, p)
         } else {
             (
-                Stencil::new(params.kernel, geom, p),
+                Weights::new(params.kernel, p),
                 [[0.0; crate::kernel::MAX_SUPPORT]; 3],
             )
         };
@@ -351,7 +364,7 @@ impl NodeCache {
         &self,
         params: &IbmParams,
         solid_ok: bool,
-        s: &Stencil,
+        s: &Weights,
         l: &[[usize; crate::kernel::MAX_SUPPORT]; 3],
         dw: &[[f64; crate::kernel::MAX_SUPPORT]; 3],
         report: &mut InterpolationReport,
@@ -419,7 +432,7 @@ impl NodeCache {
     #[allow(clippy::too_many_arguments)]
     fn rows_plain<const GRAD: bool, const W: usize>(
         &self,
-        s: &Stencil,
+        s: &Weights,
         l: &[[usize; crate::kernel::MAX_SUPPORT]; 3],
         dw: &[[f64; crate::kernel::MAX_SUPPORT]; 3],
         acc: &mut [f64; 4],
@@ -471,7 +484,7 @@ impl NodeCache {
         &self,
         geom: &Geometry,
         params: &IbmParams,
-        s: &Stencil,
+        s: &Weights,
         l: &[[usize; crate::kernel::MAX_SUPPORT]; 3],
         dw: &[[f64; crate::kernel::MAX_SUPPORT]; 3],
         report: &mut InterpolationReport,
@@ -988,7 +1001,7 @@ mod tests {
         let cache = &scratch.cache;
         let (mut solid_seen, mut checked) = (0, 0);
         for &p in &positions {
-            let (s, dw) = Stencil::with_derivatives(params.kernel, &geom, p);
+            let (s, dw) = Weights::with_derivatives(params.kernel, p);
             let l = cache.frame.support(&geom, s.first, s.width).unwrap();
             if !(0..4).all(|i| l[0][i] != OUTSIDE && l[1][i] != OUTSIDE) {
                 continue;

@@ -282,11 +282,13 @@ impl<S> MirrorVelocity<'_, S> {
         let Some(j) = self.geom.mirror_y else {
             return inner(runs, out);
         };
-        let mut mapped = [NodeRun::default(); crate::moments::RUN_BATCH];
+        // Not zeroed (12 kB per call): every slot read is written just before.
+        let mut mapped =
+            [const { std::mem::MaybeUninit::<NodeRun>::uninit() }; crate::moments::RUN_BATCH];
         for batch in runs.chunks(crate::moments::RUN_BATCH) {
             for (m, r) in mapped.iter_mut().zip(batch) {
                 let [x, y, z] = r.coords;
-                *m = if y < j {
+                m.write(if y < j {
                     NodeRun {
                         node: self.geom.mirror_node(r.node, j),
                         coords: [x, 2 * j - y, z],
@@ -294,9 +296,9 @@ impl<S> MirrorVelocity<'_, S> {
                     }
                 } else {
                     *r
-                };
+                });
             }
-            inner(&mapped[..batch.len()], out);
+            inner(crate::cache::batch(&mapped, batch.len()), out);
             for r in batch.iter().filter(|r| r.coords[1] < j) {
                 for o in &mut out[r.at..r.at + r.len] {
                     o[1] = -o[1];

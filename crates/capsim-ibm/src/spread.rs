@@ -43,7 +43,7 @@ use crate::frame::{axes, Frame};
 use crate::interpolate::IbmParams;
 use crate::kernel::MAX_SUPPORT;
 use crate::scratch::{check_len, check_positions, Scratch};
-use crate::stencil::{Stencil, OUTSIDE};
+use crate::stencil::{Weights, OUTSIDE};
 
 /// What one spreading did (lattice force units).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
@@ -170,11 +170,11 @@ impl SpreadBox {
     }
 
     /// Σ_fluid δ_h over the support with box coordinates `l`, in the separable order of
-    /// [`Stencil::fluid_weight`] (bit for bit; a node outside the lattice is not fluid). A
+    /// [`crate::Stencil::fluid_weight`] (bit for bit; a node outside the lattice is not fluid). A
     /// support row whose nodes are all fluid (every row away from walls) takes the full row
     /// sum Σ_i φ_i, computed once, instead of testing its bits.
     #[inline]
-    fn fluid_weight(&self, st: &Stencil, l: &[[usize; MAX_SUPPORT]; 3]) -> f64 {
+    fn fluid_weight(&self, st: &Weights, l: &[[usize; MAX_SUPPORT]; 3]) -> f64 {
         let ey = self.frame.extent[1];
         let width = st.width;
         let full_row: f64 = st.w[0][..width].iter().fold(0.0, |a, &w| a + w);
@@ -285,22 +285,19 @@ pub fn spread<T: Real>(
     // Pass 1 (parallel over markers): stencil and box coordinates of the support, fluid
     // weight W and F/W; `None` for W if the support is not in the box.
     let plan = |sb: &SpreadBox, pl: &mut SpreadPlan, force: Vec3, p: Vec3| {
-        let st = Stencil::new(params.kernel, geom, p);
-        pl.st = st;
+        // Field by field into the plan (a whole new plan was a 300-byte copy per marker).
+        pl.st = Weights::new(params.kernel, p);
         pl.g = [0.0; 3];
         pl.wsum = 0.0;
         pl.inside = false;
-        if let Some(l) = sb.frame.support(geom, st.first, st.width) {
-            let wsum = sb.fluid_weight(&st, &l);
+        if let Some(l) = sb.frame.support(geom, pl.st.first, pl.st.width) {
+            let wsum = sb.fluid_weight(&pl.st, &l);
             let scale = if wsum > 0.0 { 1.0 / wsum } else { 0.0 };
-            *pl = SpreadPlan {
-                st,
-                wsum,
-                g: [force.x * scale, force.y * scale, force.z * scale],
-                l,
-                inside: true,
-                full: (0..st.width).all(|i| l[0][i] != OUTSIDE && l[1][i] != OUTSIDE),
-            };
+            pl.wsum = wsum;
+            pl.g = [force.x * scale, force.y * scale, force.z * scale];
+            pl.full = (0..pl.st.width).all(|i| l[0][i] != OUTSIDE && l[1][i] != OUTSIDE);
+            pl.l = l;
+            pl.inside = true;
         }
     };
     let run_plans = |sb: &SpreadBox, plans: &mut [SpreadPlan]| {
@@ -557,7 +554,7 @@ fn count_bits(mask: &[u64], lo: u32, hi: u32) -> usize {
 /// coordinates.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct SpreadPlan {
-    st: Stencil,
+    st: Weights,
     wsum: f64,
     g: [f64; 3],
     l: [[usize; MAX_SUPPORT]; 3],
@@ -569,7 +566,7 @@ pub(crate) struct SpreadPlan {
 impl Default for SpreadPlan {
     fn default() -> Self {
         SpreadPlan {
-            st: Stencil::default(),
+            st: Weights::default(),
             wsum: 0.0,
             g: [0.0; 3],
             l: [[OUTSIDE; MAX_SUPPORT]; 3],

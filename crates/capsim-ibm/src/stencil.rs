@@ -149,6 +149,61 @@ impl Stencil {
     }
 }
 
+/// The per-axis weights of a marker's support without its lattice indices: what the box
+/// passes (interpolation from the node cache, spreading into the plane buffers) need, since
+/// they take the support's box coordinates from their [`crate::frame::Frame`]. The fields
+/// are those of [`Stencil`], bit for bit (the same kernel calls); building a `Stencil` also
+/// wraps and bounds three index runs and copies 250 bytes, which cost the two passes about
+/// 0.6 M instructions per step at d0 = 32 (session 14).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Weights {
+    /// Nodes per direction (the kernel support).
+    pub width: usize,
+    /// Unwrapped coordinates of the first support node.
+    pub first: [i64; 3],
+    /// 1-D weights per axis.
+    pub w: [[f64; MAX_SUPPORT]; 3],
+}
+
+impl Default for Weights {
+    fn default() -> Self {
+        Weights {
+            width: 0,
+            first: [0; 3],
+            w: [[0.0; MAX_SUPPORT]; 3],
+        }
+    }
+}
+
+impl Weights {
+    /// The weights of [`Stencil::new`] at `p`.
+    #[inline]
+    pub fn new(kernel: Kernel, p: Vec3) -> Weights {
+        let mut s = Weights {
+            width: kernel.support(),
+            ..Weights::default()
+        };
+        for (a, c) in [p.x, p.y, p.z].into_iter().enumerate() {
+            (s.first[a], s.w[a]) = kernel.weights(c);
+        }
+        s
+    }
+
+    /// The weights and derivatives of [`Stencil::with_derivatives`] at `p`.
+    #[inline]
+    pub fn with_derivatives(kernel: Kernel, p: Vec3) -> (Weights, [[f64; MAX_SUPPORT]; 3]) {
+        let mut s = Weights {
+            width: kernel.support(),
+            ..Weights::default()
+        };
+        let mut dw = [[0.0; MAX_SUPPORT]; 3];
+        for (a, c) in [p.x, p.y, p.z].into_iter().enumerate() {
+            (s.first[a], s.w[a], dw[a]) = kernel.weights_and_derivatives(c);
+        }
+        (s, dw)
+    }
+}
+
 /// `(first + j) mod n` for j < `width`, with at most one division (a 64-bit division costs
 /// tens of cycles, several per marker otherwise).
 #[inline]
@@ -188,5 +243,42 @@ pub fn wall_velocity(geom: &Geometry, x: i64) -> [f64; 3] {
                 velocity_hi
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use capsim_lattice::Geometry;
+
+    /// The box passes' weights are the stencil's, bit for bit, for every kernel, around
+    /// integer and half-integer coordinates, at the tube's wall and across the periodic end.
+    #[test]
+    fn weights_are_the_stencils() {
+        let geom = Geometry::tube(5.0, [0.3, 0.6], 10).unwrap();
+        let mut checked = 0;
+        for kernel in [Kernel::Peskin4, Kernel::Roma3, Kernel::Hat2] {
+            for &c in &[0.0, 0.5, 1.0 - 1e-12, 2.25, 5.5, 6.0, 9.99, 10.3, -0.4] {
+                let p = Vec3::new(6.0 + 0.37 * c, 5.5 - 0.21 * c, c);
+                let s = Stencil::new(kernel, &geom, p);
+                let (sd, dw) = Stencil::with_derivatives(kernel, &geom, p);
+                let w = Weights::new(kernel, p);
+                let (wd, dwd) = Weights::with_derivatives(kernel, p);
+                for (st, ws) in [(&s, &w), (&sd, &wd)] {
+                    assert_eq!(ws.width, st.width);
+                    assert_eq!(ws.first, st.first);
+                    assert_eq!(
+                        ws.w.map(|r| r.map(f64::to_bits)),
+                        st.w.map(|r| r.map(f64::to_bits))
+                    );
+                }
+                assert_eq!(
+                    dwd.map(|r| r.map(f64::to_bits)),
+                    dw.map(|r| r.map(f64::to_bits))
+                );
+                checked += 1;
+            }
+        }
+        assert_eq!(checked, 27);
     }
 }

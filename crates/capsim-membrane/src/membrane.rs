@@ -13,7 +13,8 @@ use crate::geometry::{area, centroid, moments, Moments};
 use crate::mesh::Mesh;
 use crate::vec3::Vec3;
 use crate::volume::{
-    correct_volume, volume_penalty_energy, volume_penalty_forces_over, VolumeCorrection,
+    correct_volume, correct_volume_unreported, volume_penalty_energy, volume_penalty_forces_over,
+    VolumeCorrection,
 };
 use serde::{Deserialize, Serialize};
 
@@ -256,6 +257,24 @@ impl Membrane {
     ) -> Result<VolumeCorrection, MembraneError> {
         self.mesh.check_len("positions", positions.len())?;
         correct_volume(
+            positions,
+            &mut workspace.gradient,
+            &self.mesh.triangles,
+            self.v0,
+            recentre,
+        )
+    }
+
+    /// [`Membrane::correct_volume`] without the report: the same positions bit for bit, one
+    /// pass over the triangles fewer (see [`crate::volume::correct_volume_unreported`]).
+    pub fn correct_volume_unreported(
+        &self,
+        positions: &mut [Vec3],
+        workspace: &mut Workspace,
+        recentre: bool,
+    ) -> Result<(), MembraneError> {
+        self.mesh.check_len("positions", positions.len())?;
+        correct_volume_unreported(
             positions,
             &mut workspace.gradient,
             &self.mesh.triangles,

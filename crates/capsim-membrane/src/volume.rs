@@ -138,6 +138,33 @@ pub fn correct_volume(
     v0: f64,
     recentre: bool,
 ) -> Result<VolumeCorrection, MembraneError> {
+    correct(positions, gradient, triangles, v0, recentre, true)
+        .map(|r| r.expect("reported when asked"))
+}
+
+/// [`correct_volume`] without its report: the same positions bit for bit, without the pass
+/// over the triangles that only measures the result (volume and centroid after the
+/// translation) and the displacement norms. For a time-step loop that discards the report
+/// (the coupled step: 3 passes over the triangles instead of 4, session 14).
+pub fn correct_volume_unreported(
+    positions: &mut [Vec3],
+    gradient: &mut [Vec3],
+    triangles: &[[usize; 3]],
+    v0: f64,
+    recentre: bool,
+) -> Result<(), MembraneError> {
+    correct(positions, gradient, triangles, v0, recentre, false).map(|_| ())
+}
+
+/// The correction of [`correct_volume`]; the report (`Some`) only with `report`.
+fn correct(
+    positions: &mut [Vec3],
+    gradient: &mut [Vec3],
+    triangles: &[[usize; 3]],
+    v0: f64,
+    recentre: bool,
+    report: bool,
+) -> Result<Option<VolumeCorrection>, MembraneError> {
     if gradient.len() != positions.len() {
         return Err(MembraneError::LengthMismatch {
             what: "gradient scratch",
@@ -207,8 +234,13 @@ pub fn correct_volume(
     let mut max_disp = 0.0_f64;
     for (x, g) in positions.iter_mut().zip(gradient.iter()) {
         let d = *g * alpha;
-        max_disp = max_disp.max(d.norm());
+        if report {
+            max_disp = max_disp.max(d.norm());
+        }
         *x += d;
+    }
+    if !report && !recentre {
+        return Ok(None);
     }
     let (v_mid, c_mid) = volume_centroid(positions, triangles);
     let shift_normal = (c_mid - c_before).norm();
@@ -216,17 +248,20 @@ pub fn correct_volume(
     if recentre {
         let d = c_before - c_mid;
         positions.iter_mut().for_each(|x| *x += d);
+        if !report {
+            return Ok(None);
+        }
         // A rigid translation leaves V unchanged and moves x̄ by exactly d.
         (v_after, c_after) = volume_centroid(positions, triangles);
     }
-    Ok(VolumeCorrection {
+    Ok(Some(VolumeCorrection {
         relative_error_before: rel_before,
         relative_error_after: v_after / v0 - 1.0,
         alpha,
         max_displacement: max_disp,
         centroid_shift_normal_step: shift_normal,
         centroid_shift: (c_after - c_before).norm(),
-    })
+    }))
 }
 
 #[cfg(test)]
@@ -256,6 +291,35 @@ mod tests {
         for (a, b) in g1.iter().zip(&g2) {
             for k in 0..3 {
                 assert_eq!(a[k].to_bits(), b[k].to_bits());
+            }
+        }
+    }
+
+    /// The unreported correction moves the nodes as the reported one, bit for bit, with and
+    /// without the recentring.
+    #[test]
+    fn unreported_correction_is_the_reported_one() {
+        let m = Mesh::icosphere(3, 9.0).unwrap();
+        let v0 = volume(&m.reference, &m.triangles);
+        let mut g = vec![Vec3::ZERO; m.n_nodes()];
+        for recentre in [false, true] {
+            let mut x: Vec<Vec3> = m
+                .reference
+                .iter()
+                .map(|&p| p * 1.003 + Vec3::new(30.0, 4.0, -2.0))
+                .collect();
+            crate::rng::perturb(&mut x, 0.05, 7);
+            let mut y = x.clone();
+            let r = correct_volume(&mut x, &mut g, &m.triangles, v0, recentre).unwrap();
+            assert!(
+                r.alpha != 0.0 && r.relative_error_after.abs() < 1e-13,
+                "{r:?}"
+            );
+            correct_volume_unreported(&mut y, &mut g, &m.triangles, v0, recentre).unwrap();
+            for (a, b) in x.iter().zip(&y) {
+                for k in 0..3 {
+                    assert_eq!(a[k].to_bits(), b[k].to_bits(), "recentre {recentre}");
+                }
             }
         }
     }
