@@ -927,7 +927,10 @@ unsafe fn rows4_grad_avx2(
     let dwx = [0, 1, 2, 3].map(|i| _mm256_set1_pd(dw[0][i]));
     let mut acc = _mm256_setzero_pd();
     let mut dacc = [_mm256_setzero_pd(); 3];
-    let (mut solid, mut near_wall) = (false, false);
+    // The smallest entry per lane: its χ lane is 0 if a support node is solid (χ ∈ {0, 1}).
+    // One vector minimum per node instead of a compare and branch; the rare support with a
+    // solid node takes the scalar flags below.
+    let mut lowest = _mm256_set1_pd(1.0);
     let p = entries.as_ptr() as *const f64;
     for k in 0..4 {
         for j in 0..4 {
@@ -939,10 +942,7 @@ unsafe fn rows4_grad_avx2(
                 let e = _mm256_loadu_pd(row.add(4 * i));
                 r = _mm256_add_pd(r, _mm256_mul_pd(wx[i], e));
                 rd = _mm256_add_pd(rd, _mm256_mul_pd(dwx[i], e));
-                if *row.add(4 * i + 3) == 0.0 {
-                    solid = true;
-                    near_wall |= w[0][i] * wjk > 0.0;
-                }
+                lowest = _mm256_min_pd(lowest, e);
             }
             let (gy, gz) = (dw[1][j] * w[2][k], w[1][j] * dw[2][k]);
             acc = _mm256_add_pd(acc, _mm256_mul_pd(_mm256_set1_pd(wjk), r));
@@ -956,6 +956,23 @@ unsafe fn rows4_grad_avx2(
         _mm256_storeu_pd(a.as_mut_ptr(), v);
         a
     };
+    let (mut solid, mut near_wall) = (false, false);
+    // χ is 0 or 1 (never NaN; a NaN would fail both this and the scalar `== 0` test, so it
+    // would count as fluid in both forms).
+    if out(lowest)[3] <= 0.0 {
+        for k in 0..4 {
+            for j in 0..4 {
+                let wjk = w[1][j] * w[2][k];
+                let row = p.add(4 * at[4 * k + j]);
+                for i in 0..4 {
+                    if *row.add(4 * i + 3) == 0.0 {
+                        solid = true;
+                        near_wall |= w[0][i] * wjk > 0.0;
+                    }
+                }
+            }
+        }
+    }
     (out(acc), dacc.map(out), solid, near_wall)
 }
 

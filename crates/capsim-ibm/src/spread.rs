@@ -59,7 +59,7 @@ pub struct SpreadReport {
 }
 
 /// One task of a spread: its index, its plane buffer and the row spans of its box planes.
-type TaskSlices<'a, T> = (usize, (&'a mut [[T; 4]], &'a mut [(u32, u32)]));
+type TaskSlices<'a, T> = (usize, (&'a mut [T], &'a mut [(u32, u32)]));
 
 /// Flag in a span's `lo`: the row is written by the spread in progress.
 const FRESH: u32 = 1 << 31;
@@ -77,8 +77,10 @@ pub(crate) struct SpreadBox {
     /// Fluid nodes of each box row (y fastest, then z), one bit per x.
     fluid: Vec<u64>,
     words: usize,
-    buf_f32: Vec<[f32; 4]>,
-    buf_f64: Vec<[f64; 4]>,
+    /// Per task, one box plane per force component (`fx` of every node of the plane, then
+    /// `fy`, then `fz`; x fastest), in the field's precision.
+    buf_f32: Vec<f32>,
+    buf_f64: Vec<f64>,
     /// Per box row: x-span [lo, hi) written since the last clear.
     spans: Vec<(u32, u32)>,
     /// (first node, length) written since the last clear outside the spans.
@@ -157,7 +159,7 @@ impl SpreadBox {
         }
         let buf = typed::<T>(&mut self.buf_f32, &mut self.buf_f64);
         buf.clear();
-        buf.resize(tasks * ex * ey, [T::ZERO; 4]);
+        buf.resize(tasks * 3 * ex * ey, T::ZERO);
         self.spans.clear();
         self.spans.resize(ey * ez, NO_SPAN);
     }
@@ -172,9 +174,10 @@ impl SpreadBox {
     /// Σ_fluid δ_h over the support with box coordinates `l`, in the separable order of
     /// [`crate::Stencil::fluid_weight`] (bit for bit; a node outside the lattice is not fluid). A
     /// support row whose nodes are all fluid (every row away from walls) takes the full row
-    /// sum Σ_i φ_i, computed once, instead of testing its bits.
+    /// sum Σ_i φ_i, computed once, instead of testing its bits. Also says whether every
+    /// support node is fluid.
     #[inline]
-    fn fluid_weight(&self, st: &Weights, l: &[[usize; MAX_SUPPORT]; 3]) -> f64 {
+    fn fluid_weight(&self, st: &Weights, l: &[[usize; MAX_SUPPORT]; 3]) -> (f64, bool) {
         let ey = self.frame.extent[1];
         let width = st.width;
         let full_row: f64 = st.w[0][..width].iter().fold(0.0, |a, &w| a + w);
@@ -184,9 +187,11 @@ impl SpreadBox {
         let (word, shift) = (l[0][0] / 64, l[0][0] % 64);
         let bits = (1u64 << width) - 1;
         let mut s = 0.0;
+        let mut all_fluid = true;
         for k in 0..width {
             for j in 0..width {
                 if l[1][j] == OUTSIDE {
+                    all_fluid = false;
                     continue;
                 }
                 let row = (l[1][j] + ey * l[2][k]) * self.words;
@@ -199,6 +204,7 @@ impl SpreadBox {
                     };
                     m & bits == bits
                 };
+                all_fluid &= full;
                 let r = if full {
                     full_row
                 } else {
@@ -214,17 +220,14 @@ impl SpreadBox {
                 s += st.w[1][j] * st.w[2][k] * r;
             }
         }
-        s
+        (s, all_fluid)
     }
 }
 
-/// The one of two buffers whose element type is `[T; 4]` (T is f32 or f64). The vectors
+/// The one of two buffers whose element type is `T` (f32 or f64). The vectors
 /// themselves, not slices: the caller resizes them.
 #[allow(clippy::ptr_arg)]
-fn typed<'a, T: Real>(
-    b32: &'a mut Vec<[f32; 4]>,
-    b64: &'a mut Vec<[f64; 4]>,
-) -> &'a mut Vec<[T; 4]> {
+fn typed<'a, T: Real>(b32: &'a mut Vec<f32>, b64: &'a mut Vec<f64>) -> &'a mut Vec<T> {
     let any: &mut dyn Any = if std::any::TypeId::of::<T>() == std::any::TypeId::of::<f32>() {
         b32
     } else {
@@ -281,7 +284,7 @@ pub fn spread<T: Real>(
         1
     };
     let [ex, ey, _] = sb.frame.extent;
-    let sized = typed::<T>(&mut sb.buf_f32, &mut sb.buf_f64).len() == tasks * ex * ey;
+    let sized = typed::<T>(&mut sb.buf_f32, &mut sb.buf_f64).len() == tasks * 3 * ex * ey;
     // Pass 1 (parallel over markers): stencil and box coordinates of the support, fluid
     // weight W and F/W; `None` for W if the support is not in the box.
     let plan = |sb: &SpreadBox, pl: &mut SpreadPlan, force: Vec3, p: Vec3| {
@@ -291,11 +294,11 @@ pub fn spread<T: Real>(
         pl.wsum = 0.0;
         pl.inside = false;
         if let Some(l) = sb.frame.support(geom, pl.st.first, pl.st.width) {
-            let wsum = sb.fluid_weight(&pl.st, &l);
+            let (wsum, all_fluid) = sb.fluid_weight(&pl.st, &l);
             let scale = if wsum > 0.0 { 1.0 / wsum } else { 0.0 };
             pl.wsum = wsum;
             pl.g = [force.x * scale, force.y * scale, force.z * scale];
-            pl.full = (0..pl.st.width).all(|i| l[0][i] != OUTSIDE && l[1][i] != OUTSIDE);
+            pl.all_fluid = all_fluid;
             pl.l = l;
             pl.inside = true;
         }
@@ -387,43 +390,45 @@ pub fn spread<T: Real>(
     let (plans_ref, lists, fluid_mask, words) = (&plans, &sb.plane_markers, &sb.fluid, sb.words);
     // One task: box planes `first ..` (as many as `spans` holds) with one plane buffer.
     let task = |(t, (buf, spans)): TaskSlices<'_, T>| {
+        let pb = ex * ey;
         for (q, spans) in spans.chunks_mut(ey).enumerate() {
             let lz = t * per_task + q;
             let list = &lists[lz];
             if list.is_empty() {
                 continue;
             }
+            let mask = &fluid_mask[ey * lz * words..][..ey * words];
             for &m in list {
                 let pl = &plans_ref[m as usize];
                 match pl.st.width {
-                    4 if pl.full => add_marker::<T, 4>(pl, lz, ex, buf, spans),
-                    3 if pl.full => add_marker::<T, 3>(pl, lz, ex, buf, spans),
-                    2 if pl.full => add_marker::<T, 2>(pl, lz, ex, buf, spans),
-                    _ => add_marker_general(pl, lz, ex, buf, spans),
+                    4 if pl.all_fluid => add_marker::<T, 4>(pl, lz, ex, buf, spans),
+                    3 if pl.all_fluid => add_marker::<T, 3>(pl, lz, ex, buf, spans),
+                    2 if pl.all_fluid => add_marker::<T, 2>(pl, lz, ex, buf, spans),
+                    _ => add_marker_general(pl, lz, ex, buf, spans, mask, words),
                 }
             }
-            // Write-back of the rows written by this spread (fluid nodes only); the buffer
-            // rows return to zero.
+            // Write-back of the rows written by this spread; the buffer rows return to zero.
+            // Only fluid nodes ever receive a contribution (add_marker takes only supports
+            // that are all fluid, add_marker_general tests each node), so a solid node's
+            // entry is +0 and adding it leaves the field's +0 there unchanged: the field is
+            // the one of a write-back of the fluid nodes alone, bit for bit, and the rows add
+            // as contiguous vectors.
             let z = frame.lattice(2, lz, size[2]);
             // SAFETY: lattice plane z belongs to box plane lz of this task only.
-            let [fx, fy, fz] = field.map(|f| unsafe { f.plane(z, plane) });
+            let mut fields = field.map(|f| unsafe { f.plane(z, plane) });
             for (ly, span) in spans.iter_mut().enumerate() {
                 if span.0 & FRESH == 0 {
                     continue;
                 }
                 span.0 &= !FRESH;
                 let (lo, hi) = (span.0 as usize, span.1 as usize);
-                let mask = &fluid_mask[(ly + ey * lz) * words..][..words];
                 let n = geom.index(frame.origin[0] + lo, frame.lattice(1, ly, size[1]), 0);
-                let row = &mut buf[ly * ex + lo..ly * ex + hi];
-                for (q, e) in row.iter_mut().enumerate() {
-                    let lx = lo + q;
-                    if mask[lx / 64] >> (lx % 64) & 1 == 1 {
-                        fx[n + q] += e[0];
-                        fy[n + q] += e[1];
-                        fz[n + q] += e[2];
+                for (c, f) in fields.iter_mut().enumerate() {
+                    let row = &mut buf[c * pb + ly * ex + lo..c * pb + ly * ex + hi];
+                    for (d, e) in f[n..n + row.len()].iter_mut().zip(row.iter_mut()) {
+                        *d += *e;
+                        *e = T::ZERO;
                     }
-                    *e = [T::ZERO; 4];
                 }
             }
         }
@@ -440,12 +445,12 @@ pub fn spread<T: Real>(
         }
     };
     if pool {
-        buf.par_chunks_mut(ex * ey)
+        buf.par_chunks_mut(3 * ex * ey)
             .zip(spans.par_chunks_mut(per_task * ey))
             .enumerate()
             .for_each(task);
     } else {
-        buf.chunks_mut(ex * ey)
+        buf.chunks_mut(3 * ex * ey)
             .zip(spans.chunks_mut(per_task * ey))
             .enumerate()
             .for_each(task);
@@ -464,32 +469,34 @@ unsafe fn with_avx2<R>(f: impl FnOnce() -> R) -> R {
     f()
 }
 
-/// Adds the contributions of marker `pl` to box plane `lz` (the task's plane buffer `buf`)
-/// and widens the spans of its rows. `W`: the kernel width, for a support with every x and
-/// y inside the lattice (`pl.full`): each row is `W` consecutive entries, one 4-lane
-/// multiply, conversion and add per node.
+/// Adds the contributions of marker `pl` to box plane `lz` (the task's plane buffers `buf`,
+/// one per component) and widens the spans of its rows. `W`: the kernel width, for a support
+/// whose nodes are all fluid (`pl.all_fluid`): each row is `W` consecutive entries of each
+/// component, w_i = φ_i φ_j φ_k as a `W`-lane product, then per component one multiply,
+/// conversion and add of `W` lanes. Per entry the operations of the former node-by-node
+/// form, T(g_c · (φ_i · φ_jφ_k)) added in marker order, so the same values bit for bit.
 #[inline(always)]
 fn add_marker<T: Real, const W: usize>(
     pl: &SpreadPlan,
     lz: usize,
     ex: usize,
-    buf: &mut [[T; 4]],
+    buf: &mut [T],
     spans: &mut [(u32, u32)],
 ) {
     let s = &pl.st;
-    let g = [pl.g[0], pl.g[1], pl.g[2], 0.0];
+    let pb = buf.len() / 3;
     let lx0 = pl.l[0][0];
     for k in (0..W).filter(|&k| pl.l[2][k] == lz) {
         for j in 0..W {
             let ly = pl.l[1][j];
             let wjk = s.w[1][j] * s.w[2][k];
-            let row: &mut [[T; 4]; W] = (&mut buf[ly * ex + lx0..ly * ex + lx0 + W])
-                .try_into()
-                .expect("W entries");
-            for i in 0..W {
-                let w = s.w[0][i] * wjk;
-                for c in 0..4 {
-                    row[i][c] += T::from_f64(g[c] * w);
+            let w: [f64; W] = std::array::from_fn(|i| s.w[0][i] * wjk);
+            for c in 0..3 {
+                let at = c * pb + ly * ex + lx0;
+                let row: &mut [T; W] = (&mut buf[at..at + W]).try_into().expect("W entries");
+                let g = pl.g[c];
+                for i in 0..W {
+                    row[i] += T::from_f64(g * w[i]);
                 }
             }
             widen(&mut spans[ly], lx0 as u32, (lx0 + W) as u32);
@@ -497,15 +504,19 @@ fn add_marker<T: Real, const W: usize>(
     }
 }
 
-/// [`add_marker`] for any support (coordinates outside the lattice are skipped).
+/// [`add_marker`] for any support: coordinates outside the lattice and solid nodes (bit
+/// clear in `mask`, the fluid bits of the box plane's rows, `words` per row) are skipped.
 fn add_marker_general<T: Real>(
     pl: &SpreadPlan,
     lz: usize,
     ex: usize,
-    buf: &mut [[T; 4]],
+    buf: &mut [T],
     spans: &mut [(u32, u32)],
+    mask: &[u64],
+    words: usize,
 ) {
     let s = &pl.st;
+    let pb = buf.len() / 3;
     for k in (0..s.width).filter(|&k| pl.l[2][k] == lz) {
         for j in 0..s.width {
             let ly = pl.l[1][j];
@@ -513,20 +524,23 @@ fn add_marker_general<T: Real>(
                 continue;
             }
             let wjk = s.w[1][j] * s.w[2][k];
-            let row = &mut buf[ly * ex..(ly + 1) * ex];
+            let fluid = &mask[ly * words..][..words];
             let (mut lo, mut hi) = (FRESH - 1, 0);
             for i in 0..s.width {
                 let lx = pl.l[0][i];
                 if lx == OUTSIDE {
                     continue;
                 }
-                let w = s.w[0][i] * wjk;
-                let e = &mut row[lx];
-                e[0] += T::from_f64(pl.g[0] * w);
-                e[1] += T::from_f64(pl.g[1] * w);
-                e[2] += T::from_f64(pl.g[2] * w);
                 lo = lo.min(lx as u32);
                 hi = hi.max(lx as u32 + 1);
+                if fluid[lx / 64] >> (lx % 64) & 1 == 0 {
+                    continue;
+                }
+                let w = s.w[0][i] * wjk;
+                for c in 0..3 {
+                    let e = &mut buf[c * pb + ly * ex + lx];
+                    *e += T::from_f64(pl.g[c] * w);
+                }
             }
             if lo < hi {
                 widen(&mut spans[ly], lo, hi);
@@ -559,8 +573,8 @@ pub(crate) struct SpreadPlan {
     g: [f64; 3],
     l: [[usize; MAX_SUPPORT]; 3],
     inside: bool,
-    /// Every x and y of the support is inside the lattice.
-    full: bool,
+    /// Every support node is fluid (so inside the lattice).
+    all_fluid: bool,
 }
 
 impl Default for SpreadPlan {
@@ -571,7 +585,7 @@ impl Default for SpreadPlan {
             g: [0.0; 3],
             l: [[OUTSIDE; MAX_SUPPORT]; 3],
             inside: false,
-            full: false,
+            all_fluid: false,
         }
     }
 }
