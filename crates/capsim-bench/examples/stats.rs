@@ -1,4 +1,5 @@
-//! Time of one `Fluid::stats` call (the divergence check's field statistics) on the
+//! Time of one `Fluid::stats` call (the field statistics) and of one `Fluid::screen_healthy`
+//! call (the divergence check's screen, `Fluid::check_divergence`), alternated, on the
 //! paper-size half tube of the d0 = 32 capsule scene:
 //! `cargo run --release -p capsim-bench --example stats -- [threads] [calls]`.
 fn main() {
@@ -15,21 +16,32 @@ fn main() {
     for _ in 0..20 {
         sim.step().expect("step");
     }
-    let mut best = f64::INFINITY;
-    let mut sum = 0.0;
+    let force = [0.0, 0.0, sim.units().body_force];
+    let (mut best, mut sum) = ([f64::INFINITY; 2], [0.0; 2]);
     let mut last = None;
+    let mut healthy = true;
     for _ in 0..calls {
         let t = std::time::Instant::now();
         let s = sim.field_stats();
         let dt = 1e3 * t.elapsed().as_secs_f64();
-        best = best.min(dt);
-        sum += dt;
         last = Some(s);
+        let t = std::time::Instant::now();
+        healthy &= sim.fluid().screen_healthy(force);
+        let ds = 1e3 * t.elapsed().as_secs_f64();
+        for (k, d) in [dt, ds].into_iter().enumerate() {
+            best[k] = best[k].min(d);
+            sum[k] += d;
+        }
     }
+    let n = calls as f64;
     println!(
-        "stats over {} fluid nodes, {threads} threads: best {best:.2} ms, mean {:.2} ms; {:?}",
+        "{} fluid nodes, {threads} threads: stats best {:.2} ms, mean {:.2} ms; screen best \
+         {:.2} ms, mean {:.2} ms (healthy: {healthy}); {:?}",
         sim.fluid_nodes(),
-        sum / calls as f64,
+        best[0],
+        sum[0] / n,
+        best[1],
+        sum[1] / n,
         last.expect("calls > 0")
     );
 }

@@ -1851,7 +1851,7 @@ impl<T: Real> CapsuleInTube<T> {
     pub fn check(&self) -> Result<(), CapsuleError> {
         let (step, gamma_t) = (self.steps, self.gamma_t());
         let out = markers_outside(&self.positions, &self.geom);
-        if let Err(e) = self.fluid.check(self.forcing.force()) {
+        if let Err(e) = self.fluid.check_divergence(self.forcing.force()) {
             // A fluid blow-up next to a capsule that touches the wall is a contact problem,
             // not a Mach-number one: say which.
             if out.count > 0 || out.min_clearance < 1.0 {

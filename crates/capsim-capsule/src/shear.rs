@@ -166,7 +166,7 @@ pub fn run_shear(p: &ShearRun) -> Result<ShearResult, CapsuleError> {
             history.push([step as f64 * shear_rate, s.d12, s.inclination.to_degrees()]);
         }
         if step.is_multiple_of(20) || step == steps {
-            fluid.check(zero)?;
+            fluid.check_divergence(zero)?;
             let m = membrane.moments(&positions);
             dv_max = dv_max.max((m.volume / v0 - 1.0).abs());
             if step >= avg_from {

@@ -969,6 +969,189 @@ impl<T: Real> Fluid<T> {
         }
         Ok(s)
     }
+
+    /// [`Fluid::check`] without the statistics, for a time-step loop that only needs to know
+    /// that the fluid is healthy: the same verdict and, on divergence, the same error.
+    ///
+    /// A screen runs first, in the lattice precision with the 19 sums of 16 nodes in
+    /// registers (one pass over the populations, memory-bound): it accepts the field when
+    /// every fluid node has a finite ρ > 0 and (j + F/2)² ≤ (0.999 · 0.3)² ρ². The margin
+    /// covers its round-off (f32 sums of 19 terms: ~1e-6 of |u|), so whatever it accepts
+    /// [`Fluid::check`] accepts too (no false negative); anything else, including a healthy
+    /// field within 0.1 % of the limit, goes to [`Fluid::check`], which decides and words the
+    /// error. Session 14, the d0 = 32 half tube on two threads (`examples/stats`): about a
+    /// third of the time of the f64 statistics, whose sums in L1 made them compute-bound.
+    pub fn check_divergence(&self, force: [f64; 3]) -> Result<(), FluidError> {
+        if self.screen_healthy(force) {
+            return Ok(());
+        }
+        self.check(force).map(|_| ())
+    }
+
+    /// The screen of [`Fluid::check_divergence`]: true if every fluid node is clearly
+    /// healthy.
+    pub fn screen_healthy(&self, force: [f64; 3]) -> bool {
+        let geom = &self.geom;
+        let slot = geom.box_nodes();
+        let (f, odd, simd) = (&self.f[..], self.odd, self.simd);
+        let lim = DIVERGENCE_SPEED * (1.0 - SCREEN_MARGIN);
+        let field = self
+            .force_field
+            .as_ref()
+            .map(|ff| [&ff[0][..], &ff[1][..], &ff[2][..]]);
+        let row_ok = |row: &RowSpan| {
+            // After an odd step population i of node x sits at the neighbour along −c_i:
+            // the same shift for the whole row (x is never periodic, as in `stats`).
+            let bases: [usize; Q] = std::array::from_fn(|i| {
+                if odd {
+                    opposite(i) * slot + geom.neighbor_xyz(row.x0, row.y, row.z, i, -1)
+                } else {
+                    i * slot + geom.index(row.x0, row.y, row.z)
+                }
+            });
+            let n0 = geom.index(row.x0, row.y, row.z);
+            screen_row(
+                simd,
+                f,
+                &bases,
+                n0,
+                row.x1 - row.x0,
+                field,
+                force,
+                lim * lim,
+            )
+        };
+        match &self.pool {
+            None => geom.rows.iter().all(row_ok),
+            Some(pool) => pool.install(|| geom.rows.par_iter().all(row_ok)),
+        }
+    }
+}
+
+/// Relative margin below [`DIVERGENCE_SPEED`] under which [`Fluid::screen_healthy`] accepts a
+/// node without the exact check.
+const SCREEN_MARGIN: f64 = 1e-3;
+
+/// Nodes per block of the screen (one AVX-512 register of f32).
+const SCREEN_BLOCK: usize = 16;
+
+/// The screen of one row of `len` nodes (natural index `n0` of the first), population i of
+/// node k at `f[bases[i] + k]`: every node has a finite ρ = 1 + Σ g_i > 0 and
+/// |Σ c_i g_i + F/2|² ≤ `lim2` ρ², in precision T.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn screen_row_impl<T: Real>(
+    f: &[T],
+    bases: &[usize; Q],
+    n0: usize,
+    len: usize,
+    field: Option<[&[T]; 3]>,
+    uniform: [f64; 3],
+    lim2: f64,
+) -> bool {
+    const B: usize = SCREEN_BLOCK;
+    let half = T::from_f64(0.5);
+    let uniform_half = uniform.map(|u| T::from_f64(0.5 * u));
+    let lim2 = T::from_f64(lim2);
+    let big = T::from_f64(1e30);
+    let mut ok = true;
+    let mut x = 0;
+    while x < len {
+        let lanes = (len - x).min(B);
+        let mut rho = [T::ZERO; B];
+        let mut j = [[T::ZERO; B]; 3];
+        for i in 0..Q {
+            let at = bases[i] + x;
+            let g: [T; B] = if lanes == B {
+                let g = &f[at..at + B];
+                std::array::from_fn(|l| g[l])
+            } else {
+                let g = &f[at..at + lanes];
+                std::array::from_fn(|l| if l < lanes { g[l] } else { T::ZERO })
+            };
+            for l in 0..B {
+                rho[l] += g[l];
+            }
+            for (a, ja) in j.iter_mut().enumerate() {
+                match C[i][a] {
+                    1 => (0..B).for_each(|l| ja[l] += g[l]),
+                    -1 => (0..B).for_each(|l| ja[l] = ja[l] - g[l]),
+                    _ => {}
+                }
+            }
+        }
+        let mut p: [[T; B]; 3] = j;
+        for (a, pa) in p.iter_mut().enumerate() {
+            for l in 0..B {
+                pa[l] += uniform_half[a];
+            }
+            if let Some(ff) = field {
+                let fa = &ff[a][n0 + x..n0 + x + lanes];
+                for l in 0..lanes {
+                    pa[l] += half * fa[l];
+                }
+            }
+        }
+        for l in 0..B {
+            let r = T::ONE + rho[l];
+            let p2 = p[0][l] * p[0][l] + p[1][l] * p[1][l] + p[2][l] * p[2][l];
+            // NaN fails every comparison; an infinite ρ fails r < 1e30.
+            ok &= (p2 <= lim2 * r * r) & (r > T::ZERO) & (r < big);
+        }
+        x += lanes;
+    }
+    ok
+}
+
+/// One `#[target_feature]` copy of [`screen_row_impl`] per instruction set.
+macro_rules! screen_row_for {
+    ($name:ident, $features:literal) => {
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = $features)]
+        #[allow(clippy::too_many_arguments)]
+        unsafe fn $name<T: Real>(
+            f: &[T],
+            bases: &[usize; Q],
+            n0: usize,
+            len: usize,
+            field: Option<[&[T]; 3]>,
+            uniform: [f64; 3],
+            lim2: f64,
+        ) -> bool {
+            screen_row_impl(f, bases, n0, len, field, uniform, lim2)
+        }
+    };
+}
+screen_row_for!(screen_row_avx512, "avx512f,avx512vl,avx512dq,avx512bw,avx2");
+screen_row_for!(screen_row_avx2, "avx2");
+
+/// [`screen_row_impl`] compiled for `simd`.
+#[allow(clippy::too_many_arguments)]
+fn screen_row<T: Real>(
+    simd: SimdLevel,
+    f: &[T],
+    bases: &[usize; Q],
+    n0: usize,
+    len: usize,
+    field: Option<[&[T]; 3]>,
+    uniform: [f64; 3],
+    lim2: f64,
+) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        // SAFETY: the lattice's SimdLevel is at most what the CPU supports.
+        match simd {
+            SimdLevel::Avx512 => {
+                return unsafe { screen_row_avx512(f, bases, n0, len, field, uniform, lim2) }
+            }
+            SimdLevel::Avx2 => {
+                return unsafe { screen_row_avx2(f, bases, n0, len, field, uniform, lim2) }
+            }
+            SimdLevel::Baseline => {}
+        }
+    }
+    let _ = simd;
+    screen_row_impl(f, bases, n0, len, field, uniform, lim2)
 }
 
 /// Run `f(0..n)` serially, or in parallel on the current rayon pool.
@@ -1941,6 +2124,64 @@ mod tests {
         }
         check::<f32>();
         check::<f64>();
+    }
+
+    /// The divergence screen accepts exactly what it can vouch for: healthy fields in both
+    /// parities, f32 and f64, one and two threads; a speed above the limit, a NaN and an
+    /// infinite population give `check`'s error; a speed between the screen's margin and the
+    /// limit is passed to `check`, which accepts it.
+    #[test]
+    fn divergence_screen_agrees_with_check() {
+        fn run<T: Real>(threads: usize) {
+            let geom = Geometry::tube(20.3, [0.31, 0.62], 4).unwrap();
+            let config = FluidConfig {
+                threads,
+                ..FluidConfig::default()
+            };
+            let body = [0.0, 0.0, 1e-5];
+            // A fluid with one fast node at (x, y, z) = (20, 21, 2) of speed `peak`.
+            let make = |peak: f64| {
+                let mut fluid = Fluid::<T>::new(geom.clone(), config).unwrap();
+                fluid.set_equilibrium(|x, y, z| {
+                    if (x, y, z) == (20, 21, 2) {
+                        [0.6 * peak, 0.0, 0.8 * peak]
+                    } else {
+                        [1e-3 * (0.1 * y as f64).sin(), 0.0, 2e-2]
+                    }
+                });
+                local_force(&mut fluid, |z| z == 1);
+                fluid
+            };
+            let mut fluid = make(0.02);
+            for step in 0..2 {
+                assert!(fluid.screen_healthy(body), "{} step {step}", T::NAME);
+                assert!(fluid.check_divergence(body).is_ok());
+                fluid.step(body);
+            }
+            let err = |f: &Fluid<T>| f.check(body).map(|_| ()).unwrap_err().to_string();
+            let fast = make(0.31);
+            assert!(!fast.screen_healthy(body));
+            assert_eq!(
+                fast.check_divergence(body).unwrap_err().to_string(),
+                err(&fast)
+            );
+            let near = make(0.2999);
+            assert!(!near.screen_healthy(body), "inside the margin");
+            assert!(near.check(body).is_ok() && near.check_divergence(body).is_ok());
+            let inside = make(0.299);
+            assert!(inside.screen_healthy(body));
+            let n = geom.index(20, 21, 2);
+            for bad in [f64::NAN, f64::INFINITY] {
+                let mut f = make(0.02);
+                f.f[3 * geom.box_nodes() + n] = T::from_f64(bad);
+                assert!(!f.screen_healthy(body), "{bad}");
+                assert_eq!(f.check_divergence(body).unwrap_err().to_string(), err(&f));
+            }
+        }
+        for threads in [1, 2] {
+            run::<f32>(threads);
+            run::<f64>(threads);
+        }
     }
 
     fn compare<T: Real>(threads: usize, wall: WallRule, spans: &[(usize, usize)]) {
