@@ -13,6 +13,11 @@
 //! Each variant's time per step is the median over the rounds. The non-fluid share is
 //! 1 − fluid / coupled: the fraction of the coupled step that the fluid step alone would
 //! not take. Both capsule variants give the same values bit for bit.
+//!
+//! The host only ever slows a block down, and on this shared VM a slow moment can fall on the
+//! fluid's blocks and hide the coupling (session 14: 5.8 % in one run, 23 % in the run before).
+//! So the split step is also compared best block against best block (`share_split_best`),
+//! the statistic the roofline fraction uses since session 12.
 
 use capsim_capsule::{CapsuleInTube, CapsuleParams};
 use capsim_lattice::Fluid;
@@ -47,6 +52,12 @@ pub struct CoupledResult {
     pub share_plain: f64,
     /// 1 − fluid / split.
     pub share_split: f64,
+    /// Fastest block of the fluid alone, ms per step.
+    pub fluid_best_ms: f64,
+    /// Fastest block of the split step, ms per step.
+    pub split_best_ms: f64,
+    /// 1 − fluid_best / split_best.
+    pub share_split_best: f64,
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -89,6 +100,8 @@ pub fn measure(resolution: f64, threads: usize, steps: usize, rounds: usize) -> 
             out.push(per_step(t));
         }
     }
+    let best = |v: &[f64]| v.iter().copied().fold(f64::INFINITY, f64::min);
+    let (fluid_best_ms, split_best_ms) = (best(&tf), best(&ts));
     let (fluid_ms, plain_ms, split_ms) = (median(tf), median(tp), median(ts));
     CoupledResult {
         resolution,
@@ -107,6 +120,9 @@ pub fn measure(resolution: f64, threads: usize, steps: usize, rounds: usize) -> 
         split_ms,
         share_plain: 1.0 - fluid_ms / plain_ms,
         share_split: 1.0 - fluid_ms / split_ms,
+        fluid_best_ms,
+        split_best_ms,
+        share_split_best: 1.0 - fluid_best_ms / split_best_ms,
     }
 }
 
@@ -118,6 +134,6 @@ pub fn measure_all(threads: &[usize], quick: bool) -> Vec<CoupledResult> {
     }
     [(12.0, 600), (16.0, 300), (32.0, 60)]
         .iter()
-        .map(|&(d, steps)| measure(d, t, steps, 5))
+        .map(|&(d, steps)| measure(d, t, steps, 9))
         .collect()
 }

@@ -131,7 +131,7 @@ pub fn run_bench(opts: &BenchOptions) -> BenchReport {
             "bytes_per_update = 2·19·sizeof(T) (in-place AA pattern: each population read and written once); wall-link passes are extra and included in the timing.".into(),
             "roofline_fraction = best-block MLUPS / (best-trial triad bandwidth incl. write-allocate / bytes_per_update), both measured in this run, both the best of 2 s of windows of about 30-55 ms (lattice blocks of >= 40 ms, STREAM trials of 1 GiB: STREAM's own statistic, the best trial); roofline_fraction_mean uses the mean MLUPS of the whole timing instead.".into(),
             "The machine is a shared VM: repeats vary by ±20-30 %; compare rows of one run only.".into(),
-            "Coupled rows: non-fluid share = 1 − (fluid step alone)/(coupled step), the fluid alone on the same lattice with a force field, blocks of the three variants alternated.".into(),
+            "Coupled rows: non-fluid share = 1 − (fluid step alone)/(coupled step), the fluid alone on the same lattice with a force field, blocks of the three variants alternated; the median over the rounds, and for the split step also best block against best block (the host only slows blocks down, and a slow moment on the fluid's blocks hides the coupling in the medians).".into(),
         ],
     }
 }
@@ -199,14 +199,14 @@ impl BenchReport {
         );
         let _ = writeln!(
             s,
-            "### Coupled step (capsule scene, f32, rk4-linear; blocks alternated, median)\n"
+            "### Coupled step (capsule scene, f32, rk4-linear; blocks alternated, median and best block)\n"
         );
-        let _ = writeln!(s, "| capsule diameter | markers | lattice | fluid nodes | threads | fluid step alone ms | coupled, plain ms | coupled, split ms | non-fluid share plain | non-fluid share split |");
-        let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|");
+        let _ = writeln!(s, "| capsule diameter | markers | lattice | fluid nodes | threads | fluid step alone ms | coupled, plain ms | coupled, split ms | non-fluid share plain | non-fluid share split | fluid alone, best block ms | split, best block ms | non-fluid share split, best blocks |");
+        let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|---|");
         for c in &self.coupled {
             let _ = writeln!(
                 s,
-                "| {} | {} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.1} % | {:.1} % |",
+                "| {} | {} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.1} % | {:.1} % | {:.2} | {:.2} | {:.1} % |",
                 c.resolution,
                 c.markers,
                 c.lattice,
@@ -216,7 +216,10 @@ impl BenchReport {
                 c.plain_ms,
                 c.split_ms,
                 100.0 * c.share_plain,
-                100.0 * c.share_split
+                100.0 * c.share_split,
+                c.fluid_best_ms,
+                c.split_best_ms,
+                100.0 * c.share_split_best
             );
         }
         let _ = writeln!(s);
