@@ -700,6 +700,8 @@ impl<T: Real> Overlap<T> for SplitCoupling<'_, '_> {
                 self.membrane,
                 self.previous,
                 self.state.positions,
+                self.ibm.kernel,
+                self.geom,
             ));
         }
     }
@@ -717,13 +719,22 @@ struct StepTrack {
     worst_jump: f64,
     /// [`Membrane::centroid`] of X^{n+1} (Δx).
     centroid: Vec3,
+    /// [`support_planes`] of X^{n+1}: the next step's held planes.
+    support: Option<(usize, usize)>,
 }
 
 impl StepTrack {
-    fn of(membrane: &Membrane, previous: &[Vec3], positions: &[Vec3]) -> StepTrack {
+    fn of(
+        membrane: &Membrane,
+        previous: &[Vec3],
+        positions: &[Vec3],
+        kernel: capsim_ibm::Kernel,
+        geom: &Geometry,
+    ) -> StepTrack {
         StepTrack {
             worst_jump: worst_marker_jump(positions, previous),
             centroid: membrane.centroid(positions),
+            support: support_planes(kernel, geom, positions),
         }
     }
 }
@@ -1290,6 +1301,9 @@ pub struct CapsuleInTube<T: Real> {
     indicator_positions: Vec<Vec3>,
     /// Marker positions before the current step (the per-step speed check).
     previous: Vec<Vec3>,
+    /// (steps, [`support_planes`] of the positions after that many steps), from the last
+    /// step's bookkeeping; cleared when the positions are set otherwise.
+    next_support: Option<(u64, Option<(usize, usize)>)>,
     times: PhaseTimes,
     /// Split steps with more than one thread ([`CapsuleInTube::step`]).
     overlap: bool,
@@ -1564,6 +1578,7 @@ impl<T: Real> CapsuleInTube<T> {
             migration_time: None,
             indicator_positions: Vec::new(),
             previous: Vec::with_capacity(n),
+            next_support: None,
             times: PhaseTimes::default(),
             overlap: overlap_enabled(),
         };
@@ -1702,8 +1717,14 @@ impl<T: Real> CapsuleInTube<T> {
         // The held planes: the support of X^n (where the field is non-zero and the markers
         // read the fluid), plus one plane on each side (a node's populations come from at
         // most one plane away).
+        // The support of X^n: computed at the end of the last step on the coupling's thread
+        // (`StepTrack`), unless the positions were set since (a restored state).
+        let support = match self.next_support.take() {
+            Some((at, support)) if at == self.steps => support,
+            _ => support_planes(self.ibm.kernel, &self.geom, &self.positions),
+        };
         let held = (self.overlap && self.params.integrator.reads_fluid_once())
-            .then(|| support_planes(self.ibm.kernel, &self.geom, &self.positions))
+            .then_some(support)
             .flatten()
             .map(|(first, count)| PlaneSpan {
                 start: (first + self.geom.nz - 1) % self.geom.nz,
@@ -1807,8 +1828,16 @@ impl<T: Real> CapsuleInTube<T> {
             other => other,
         })?;
         self.steps += 1;
-        let track =
-            track.unwrap_or_else(|| StepTrack::of(&self.membrane, &self.previous, &self.positions));
+        let track = track.unwrap_or_else(|| {
+            StepTrack::of(
+                &self.membrane,
+                &self.previous,
+                &self.positions,
+                self.ibm.kernel,
+                &self.geom,
+            )
+        });
+        self.next_support = Some((self.steps, track.support));
         self.check_marker_speed(track.worst_jump)?;
         self.track_migration(track.centroid);
         if self.indicator.is_some()
@@ -2126,6 +2155,7 @@ impl<T: Real> CapsuleInTube<T> {
             capsim_ibm::adopt_spread(field, scratch);
         }
         self.positions.copy_from_slice(&state.positions);
+        self.next_support = None;
         self.forcing = state.forcing;
         self.steps = state.steps;
         self.last = state.last;
