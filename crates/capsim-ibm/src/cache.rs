@@ -99,6 +99,10 @@ pub(crate) struct NodeCache {
     order_age: u32,
     /// The interpolated values in visiting order.
     ordered: Vec<Interpolated>,
+    /// The positions of the last [`NodeCache::prepare`] in this generation (valid while
+    /// `prepared_valid`): preparing them again finds every node cached and changes nothing.
+    prepared: Vec<Vec3>,
+    prepared_valid: bool,
 }
 
 /// True when every solid node carries zero velocity (a tube, or a channel with walls at
@@ -117,6 +121,7 @@ fn walls_at_rest(geom: &Geometry) -> bool {
 impl NodeCache {
     /// Invalidates every cached velocity (the fluid may have changed).
     pub(crate) fn new_generation(&mut self) {
+        self.prepared_valid = false;
         if self.generation == u32::MAX {
             self.have_gen.iter_mut().for_each(|g| *g = 0);
             self.generation = 0;
@@ -186,6 +191,19 @@ impl NodeCache {
             let count = (i0..width).take_while(|&i| l[0][i] != OUTSIDE).count();
             let (lx, bits) = (l[0][i0], (1u64 << count) - 1);
             let (word, shift) = (lx / 64, lx % 64);
+            // Almost every marker: the whole support inside the lattice and the 4 (3, 2) bits
+            // of a row in one word. The same bits as the loop below, without its tests.
+            if count == width && shift + count <= 64 && l[1][..width].iter().all(|&y| y != OUTSIDE)
+            {
+                let set = bits << shift;
+                for k in 0..width {
+                    let plane = ey * l[2][k];
+                    for j in 0..width {
+                        self.need[(l[1][j] + plane) * words + word] |= set;
+                    }
+                }
+                continue;
+            }
             for k in 0..width {
                 for j in 0..width {
                     if l[1][j] == OUTSIDE {
@@ -695,12 +713,31 @@ impl NodeCache {
         geom: &Geometry,
         params: &IbmParams,
     ) -> usize {
+        // The split step prepares the positions before the sweep ends (`prepare_advection`),
+        // then interpolates them (`advect_prepared`), which prepares them again: same
+        // generation, same positions, so the marks and the cached nodes are the same, and
+        // the second marking and scan are skipped (0.38 M instructions per step at d0 = 32).
+        let same = |a: &Vec3, b: &Vec3| {
+            a.x.to_bits() == b.x.to_bits()
+                && a.y.to_bits() == b.y.to_bits()
+                && a.z.to_bits() == b.z.to_bits()
+        };
+        if self.prepared_valid
+            && self.prepared.len() == positions.len()
+            && self.prepared.iter().zip(positions).all(|(a, b)| same(a, b))
+        {
+            return 0;
+        }
         if self.frame.is_empty() || !self.mark(params.kernel, geom, positions) {
             self.rebuild(params.kernel, geom, positions);
             let ok = self.mark(params.kernel, geom, positions);
             debug_assert!(ok, "the rebuilt box holds every support node");
         }
-        self.evaluate(geom, source)
+        let evaluated = self.evaluate(geom, source);
+        self.prepared.clear();
+        self.prepared.extend_from_slice(positions);
+        self.prepared_valid = true;
+        evaluated
     }
 
     /// One interpolation with the current generation: mark, evaluate, interpolate in

@@ -514,3 +514,55 @@ fn markers_thrown_out_of_the_tube_are_lost_force_not_a_panic() {
         assert!(vel.iter().all(|v| *v == Vec3::ZERO), "{:?}", vel[0]);
     }
 }
+
+/// The split step's two halves: `advect_prepared` on the prepared positions moves the
+/// markers exactly as `advect_markers` (the second preparation of the same positions is
+/// skipped, session 14), evaluates no node again, and refuses positions that changed in
+/// between instead of reading nodes that were never evaluated.
+#[test]
+fn prepared_advection_is_the_plain_one_and_refuses_moved_markers() {
+    let g = tube16();
+    let [ax, ay] = axis(&g);
+    let mut fluid = Fluid::<f64>::new(g.clone(), FluidConfig::default()).unwrap();
+    fluid.set_equilibrium(|x, y, z| {
+        let (x, y, z) = (x as f64, y as f64, z as f64);
+        [
+            1e-3 * (0.2 * z).sin(),
+            2e-3 * (0.1 * x).cos(),
+            1e-2 + 1e-4 * y,
+        ]
+    });
+    fluid.step([0.0, 0.0, 1e-6]);
+    let src = FluidVelocity::new(&fluid, [0.0, 0.0, 1e-6]);
+    let params = IbmParams::default();
+    let start = capsule(16.0, Vec3::new(ax + 3.0, ay - 2.0, 40.0));
+    let mut plain = start.clone();
+    let mut s1 = Scratch::new(&g, start.len(), params.kernel);
+    advect_markers(
+        &mut plain,
+        &mut s1,
+        &src,
+        &g,
+        &params,
+        1.0,
+        Integrator::Rk4Linear,
+    )
+    .unwrap();
+    let mut split = start.clone();
+    let mut s2 = Scratch::new(&g, start.len(), params.kernel);
+    let evaluated = prepare_advection(&split, &mut s2, &src, &g, &params).unwrap();
+    assert!(evaluated > 1000, "{evaluated}");
+    let r = advect_prepared(&mut split, &mut s2, &g, &params, 1.0, Integrator::Rk4Linear).unwrap();
+    assert_eq!(r.nodes_evaluated, 0);
+    for (a, b) in plain.iter().zip(&split) {
+        for k in 0..3 {
+            assert_eq!(a[k].to_bits(), b[k].to_bits());
+        }
+    }
+    // Prepared at `start`, moved by 2 Δx before the second half: refused.
+    let mut moved = start.clone();
+    prepare_advection(&moved, &mut s2, &src, &g, &params).unwrap();
+    moved.iter_mut().for_each(|p| p.z += 2.0);
+    let err = advect_prepared(&mut moved, &mut s2, &g, &params, 1.0, Integrator::Rk4Linear);
+    assert!(matches!(err, Err(IbmError::NotPrepared { .. })), "{err:?}");
+}
