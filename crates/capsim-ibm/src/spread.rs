@@ -77,6 +77,9 @@ pub(crate) struct SpreadBox {
     /// Fluid nodes of each box row (y fastest, then z), one bit per x.
     fluid: Vec<u64>,
     words: usize,
+    /// Per box row: [lo, hi) of its fluid nodes when they are contiguous (every row of a
+    /// tube or a channel), else an empty range (the row's bits are then tested one by one).
+    fluid_runs: Vec<(u32, u32)>,
     /// Per task, one box plane per force component (`fx` of every node of the plane, then
     /// `fy`, then `fz`; x fastest), in the field's precision.
     buf_f32: Vec<f32>,
@@ -157,6 +160,13 @@ impl SpreadBox {
                 }
             }
         }
+        self.fluid_runs.clear();
+        self.fluid_runs.extend(
+            self.fluid
+                .chunks(self.words.max(1))
+                .take(ey * ez)
+                .map(|row| contiguous_run(row, ex)),
+        );
         let buf = typed::<T>(&mut self.buf_f32, &mut self.buf_f64);
         buf.clear();
         buf.resize(tasks * 3 * ex * ey, T::ZERO);
@@ -184,8 +194,6 @@ impl SpreadBox {
         // The valid x of a support are consecutive (x is bounded, never periodic): all are
         // inside when the first and the last are.
         let all_x = l[0][0] != OUTSIDE && l[0][width - 1] != OUTSIDE;
-        let (word, shift) = (l[0][0] / 64, l[0][0] % 64);
-        let bits = (1u64 << width) - 1;
         let mut s = 0.0;
         let mut all_fluid = true;
         for k in 0..width {
@@ -194,15 +202,13 @@ impl SpreadBox {
                     all_fluid = false;
                     continue;
                 }
-                let row = (l[1][j] + ey * l[2][k]) * self.words;
+                let r_index = l[1][j] + ey * l[2][k];
+                let row = r_index * self.words;
+                // All `width` nodes fluid: inside the row's contiguous fluid run (a row
+                // without one tests its bits below, which gives the same sum).
                 let full = all_x && {
-                    let lo = self.fluid[row + word] >> shift;
-                    let m = if shift + width > 64 {
-                        lo | self.fluid[row + word + 1] << (64 - shift)
-                    } else {
-                        lo
-                    };
-                    m & bits == bits
+                    let (lo, hi) = self.fluid_runs[r_index];
+                    lo as usize <= l[0][0] && l[0][0] + width <= hi as usize
                 };
                 all_fluid &= full;
                 let r = if full {
@@ -554,6 +560,19 @@ fn add_marker_general<T: Real>(
 fn widen(span: &mut (u32, u32), lo: u32, hi: u32) {
     let (slo, shi) = (span.0 & !FRESH, span.1);
     *span = (lo.min(slo) | FRESH, hi.max(shi));
+}
+
+/// [lo, hi) of the set bits of a row of `n` bits if they are contiguous, else (1, 0).
+fn contiguous_run(row: &[u64], n: usize) -> (u32, u32) {
+    let bit = |x: usize| row[x / 64] >> (x % 64) & 1 == 1;
+    let Some(lo) = (0..n).find(|&x| bit(x)) else {
+        return (1, 0);
+    };
+    let hi = (lo..n).find(|&x| !bit(x)).unwrap_or(n);
+    if (hi..n).any(bit) {
+        return (1, 0);
+    }
+    (lo as u32, hi as u32)
 }
 
 /// Set bits of `mask` in [lo, hi) (0 for an empty span).
