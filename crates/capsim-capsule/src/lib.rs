@@ -700,8 +700,7 @@ impl<T: Real> Overlap<T> for SplitCoupling<'_, '_> {
                 self.membrane,
                 self.previous,
                 self.state.positions,
-                self.ibm.kernel,
-                self.geom,
+                Some((self.ibm.kernel, self.geom)),
             ));
         }
     }
@@ -719,8 +718,9 @@ struct StepTrack {
     worst_jump: f64,
     /// [`Membrane::centroid`] of X^{n+1} (Δx).
     centroid: Vec3,
-    /// [`support_planes`] of X^{n+1}: the next step's held planes.
-    support: Option<(usize, usize)>,
+    /// [`support_planes`] of X^{n+1}, the next step's held planes; `None` when not asked
+    /// for (a step that does not split).
+    support: Option<Option<(usize, usize)>>,
 }
 
 impl StepTrack {
@@ -728,13 +728,12 @@ impl StepTrack {
         membrane: &Membrane,
         previous: &[Vec3],
         positions: &[Vec3],
-        kernel: capsim_ibm::Kernel,
-        geom: &Geometry,
+        support: Option<(capsim_ibm::Kernel, &Geometry)>,
     ) -> StepTrack {
         StepTrack {
             worst_jump: worst_marker_jump(positions, previous),
             centroid: membrane.centroid(positions),
-            support: support_planes(kernel, geom, positions),
+            support: support.map(|(kernel, geom)| support_planes(kernel, geom, positions)),
         }
     }
 }
@@ -1719,12 +1718,12 @@ impl<T: Real> CapsuleInTube<T> {
         // most one plane away).
         // The support of X^n: computed at the end of the last step on the coupling's thread
         // (`StepTrack`), unless the positions were set since (a restored state).
-        let support = match self.next_support.take() {
-            Some((at, support)) if at == self.steps => support,
-            _ => support_planes(self.ibm.kernel, &self.geom, &self.positions),
-        };
+        let cached = self.next_support.take();
         let held = (self.overlap && self.params.integrator.reads_fluid_once())
-            .then_some(support)
+            .then(|| match cached {
+                Some((at, support)) if at == self.steps => support,
+                _ => support_planes(self.ibm.kernel, &self.geom, &self.positions),
+            })
             .flatten()
             .map(|(first, count)| PlaneSpan {
                 start: (first + self.geom.nz - 1) % self.geom.nz,
@@ -1828,16 +1827,16 @@ impl<T: Real> CapsuleInTube<T> {
             other => other,
         })?;
         self.steps += 1;
+        let splits = self.overlap && self.params.integrator.reads_fluid_once();
         let track = track.unwrap_or_else(|| {
             StepTrack::of(
                 &self.membrane,
                 &self.previous,
                 &self.positions,
-                self.ibm.kernel,
-                &self.geom,
+                splits.then_some((self.ibm.kernel, &self.geom)),
             )
         });
-        self.next_support = Some((self.steps, track.support));
+        self.next_support = track.support.map(|support| (self.steps, support));
         self.check_marker_speed(track.worst_jump)?;
         self.track_migration(track.centroid);
         if self.indicator.is_some()

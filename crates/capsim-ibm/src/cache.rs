@@ -99,9 +99,11 @@ pub(crate) struct NodeCache {
     order_age: u32,
     /// The interpolated values in visiting order.
     ordered: Vec<Interpolated>,
-    /// The positions of the last [`NodeCache::prepare`] in this generation (valid while
-    /// `prepared_valid`): preparing them again finds every node cached and changes nothing.
+    /// The positions, kernel and lattice size of the last [`NodeCache::prepare`] in this
+    /// generation (valid while `prepared_valid`): preparing them again finds every node
+    /// cached and changes nothing.
     prepared: Vec<Vec3>,
+    prepared_key: (Kernel, [usize; 3]),
     prepared_valid: bool,
 }
 
@@ -706,6 +708,8 @@ impl NodeCache {
 
     /// Mark the support of `positions` (rebuilding the box if a support node falls outside
     /// it) and evaluate the marked nodes not yet cached. Returns the velocities evaluated.
+    /// Called again in the same generation with the same positions (bit for bit), kernel and
+    /// lattice, it returns 0 at once: the marks and the cached nodes would be the same.
     pub(crate) fn prepare<S: VelocitySource>(
         &mut self,
         source: &S,
@@ -722,7 +726,9 @@ impl NodeCache {
                 && a.y.to_bits() == b.y.to_bits()
                 && a.z.to_bits() == b.z.to_bits()
         };
+        let key = (params.kernel, [geom.nx, geom.ny, geom.nz]);
         if self.prepared_valid
+            && self.prepared_key == key
             && self.prepared.len() == positions.len()
             && self.prepared.iter().zip(positions).all(|(a, b)| same(a, b))
         {
@@ -736,6 +742,7 @@ impl NodeCache {
         let evaluated = self.evaluate(geom, source);
         self.prepared.clear();
         self.prepared.extend_from_slice(positions);
+        self.prepared_key = key;
         self.prepared_valid = true;
         evaluated
     }
@@ -994,8 +1001,9 @@ unsafe fn rows4_grad_avx2(
         a
     };
     let (mut solid, mut near_wall) = (false, false);
-    // χ is 0 or 1 (never NaN; a NaN would fail both this and the scalar `== 0` test, so it
-    // would count as fluid in both forms).
+    // Exact because χ is only ever 0 or 1 (written at the box's rebuild and at each
+    // evaluation), never NaN: `vminpd` returns its second operand when either is NaN, so a
+    // NaN entry after a χ = 0 one could hide it.
     if out(lowest)[3] <= 0.0 {
         for k in 0..4 {
             for j in 0..4 {

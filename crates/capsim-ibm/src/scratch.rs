@@ -14,8 +14,8 @@ use crate::spread::{SpreadBox, SpreadPlan};
 /// Scratch buffers for [`crate::interpolate()`], [`crate::spread()`] and
 /// [`crate::advect_markers`]. Memory: about 33 bytes per node of the velocity cache's box
 /// (the markers' support plus a margin: 64 000 nodes at d0 = 32), 8 bytes per row of the
-/// spreading's box, 16 (f32) or 32 (f64) bytes per node of one box z-plane per thread,
-/// 11 vectors and one spreading plan (about 350 bytes) per marker; nothing per lattice node.
+/// spreading's box, 12 (f32) or 24 (f64) bytes per node of one box z-plane per thread,
+/// 12 vectors and one spreading plan (about 270 bytes) per marker; nothing per lattice node.
 #[derive(Debug, Clone)]
 pub struct Scratch {
     pub(crate) box_nodes: usize,

@@ -13,10 +13,13 @@
 //! # Plane-local accumulation
 //! The spread works z-plane by z-plane of the box of the markers' support plus a margin
 //! (kept while the markers stay inside it). Each task owns a contiguous range of box planes
-//! and one dense plane buffer (`[fx, fy, fz, −]` per node of a box plane, in the field's
-//! precision, 25 kB at d0 = 32): it adds the contributions of the plane's markers into the
-//! buffer, adds the buffer's rows to the force field once (fluid nodes only) and zeroes
-//! them, then goes on to its next plane with the same buffer. The buffer therefore stays in
+//! and one dense buffer of three component planes (fx of every node of a box plane, then fy,
+//! then fz, in the field's precision, about 19 kB at d0 = 32): it adds the contributions of
+//! the plane's markers into the buffer, adds the buffer's written rows to the force field
+//! once and zeroes them, then goes on to its next plane with the same buffer. Only fluid
+//! nodes ever receive a contribution, so a row is added whole: a solid node adds +0 (the
+//! field at a solid node is +0 whenever this crate wrote it: cleared to +0, never given a
+//! contribution; a caller's −0 there would become +0). The buffer therefore stays in
 //! L1/L2, whereas the scattered read–modify–writes on three lattice-sized arrays (and a
 //! touched-node stamp each) of the former spread, or a box-sized buffer, miss the cache at
 //! every step: the fluid sweep streams the whole lattice through it in between. The rows
@@ -58,7 +61,8 @@ pub struct SpreadReport {
     pub min_fluid_weight: f64,
 }
 
-/// One task of a spread: its index, its plane buffer and the row spans of its box planes.
+/// One task of a spread: its index, its three component planes and the row spans of its
+/// box planes.
 type TaskSlices<'a, T> = (usize, (&'a mut [T], &'a mut [(u32, u32)]));
 
 /// Flag in a span's `lo`: the row is written by the spread in progress.
@@ -583,7 +587,7 @@ fn count_bits(mask: &[u64], lo: u32, hi: u32) -> usize {
         .count()
 }
 
-/// One marker's spreading: its stencil, its fluid weight W, F/W and its support's box
+/// One marker's spreading: its weights, its fluid weight W, F/W and its support's box
 /// coordinates.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct SpreadPlan {

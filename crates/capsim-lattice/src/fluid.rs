@@ -974,13 +974,18 @@ impl<T: Real> Fluid<T> {
     /// that the fluid is healthy: the same verdict and, on divergence, the same error.
     ///
     /// A screen runs first, in the lattice precision with the 19 sums of 16 nodes in
-    /// registers (one pass over the populations, memory-bound): it accepts the field when
-    /// every fluid node has a finite ρ > 0 and (j + F/2)² ≤ (0.999 · 0.3)² ρ². The margin
-    /// covers its round-off (f32 sums of 19 terms: ~1e-6 of |u|), so whatever it accepts
-    /// [`Fluid::check`] accepts too (no false negative); anything else, including a healthy
-    /// field within 0.1 % of the limit, goes to [`Fluid::check`], which decides and words the
-    /// error. Session 14, the d0 = 32 half tube on two threads (`examples/stats`): about a
-    /// third of the time of the f64 statistics, whose sums in L1 made them compute-bound.
+    /// registers (one pass over the populations, memory-bound). It accepts the field only
+    /// when every fluid node is plainly healthy: every population deviation |g_i| ≤ 0.5,
+    /// 0.5 < ρ < 2, and (j + F/2)² ≤ (0.999 · 0.3)² ρ². Inside that band the f32 round-off
+    /// is bounded: ρ − 1 and each j_a are sums of at most 19 terms of size ≤ 0.5, so their
+    /// errors are below 18 · 2⁻²⁴ · 9.5 ≈ 1e-5, and the speed |j + F/2|/ρ with ρ > 0.5 is off
+    /// by less than 2e-5 (plus a few ulps for the squares), far inside the margin of
+    /// 0.001 · 0.3 = 3e-4. So whatever it accepts [`Fluid::check`] accepts too (no false
+    /// negative). Anything else goes to [`Fluid::check`], which decides and words the error:
+    /// a healthy field within 0.1 % of the limit, a density outside the band, a NaN or an
+    /// infinity (they fail the comparisons). Session 14, the d0 = 32 half tube on two threads
+    /// (`examples/stats`): about a third of the time of the f64 statistics, whose sums in L1
+    /// made them compute-bound.
     pub fn check_divergence(&self, force: [f64; 3]) -> Result<(), FluidError> {
         if self.screen_healthy(force) {
             return Ok(());
@@ -1036,8 +1041,8 @@ const SCREEN_MARGIN: f64 = 1e-3;
 const SCREEN_BLOCK: usize = 16;
 
 /// The screen of one row of `len` nodes (natural index `n0` of the first), population i of
-/// node k at `f[bases[i] + k]`: every node has a finite ρ = 1 + Σ g_i > 0 and
-/// |Σ c_i g_i + F/2|² ≤ `lim2` ρ², in precision T.
+/// node k at `f[bases[i] + k]`: every node has |g_i| ≤ 0.5, 0.5 < ρ = 1 + Σ g_i < 2 and
+/// |Σ c_i g_i + F/2|² ≤ `lim2` ρ², in precision T (the band of [`Fluid::check_divergence`]).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn screen_row_impl<T: Real>(
@@ -1053,13 +1058,15 @@ fn screen_row_impl<T: Real>(
     let half = T::from_f64(0.5);
     let uniform_half = uniform.map(|u| T::from_f64(0.5 * u));
     let lim2 = T::from_f64(lim2);
-    let big = T::from_f64(1e30);
+    let (g_max, r_lo, r_hi) = (T::from_f64(0.5), T::from_f64(0.5), T::from_f64(2.0));
     let mut ok = true;
     let mut x = 0;
     while x < len {
         let lanes = (len - x).min(B);
         let mut rho = [T::ZERO; B];
         let mut j = [[T::ZERO; B]; 3];
+        // Every |g_i| ≤ 0.5 (a NaN fails `<=` and makes the block fail).
+        let mut small = [true; B];
         for i in 0..Q {
             let at = bases[i] + x;
             let g: [T; B] = if lanes == B {
@@ -1071,6 +1078,7 @@ fn screen_row_impl<T: Real>(
             };
             for l in 0..B {
                 rho[l] += g[l];
+                small[l] &= (g[l] <= g_max) & (-g[l] <= g_max);
             }
             for (a, ja) in j.iter_mut().enumerate() {
                 match C[i][a] {
@@ -1095,8 +1103,8 @@ fn screen_row_impl<T: Real>(
         for l in 0..B {
             let r = T::ONE + rho[l];
             let p2 = p[0][l] * p[0][l] + p[1][l] * p[1][l] + p[2][l] * p[2][l];
-            // NaN fails every comparison; an infinite ρ fails r < 1e30.
-            ok &= (p2 <= lim2 * r * r) & (r > T::ZERO) & (r < big);
+            // NaN fails every comparison.
+            ok &= small[l] & (r > r_lo) & (r < r_hi) & (p2 <= lim2 * r * r);
         }
         x += lanes;
     }
@@ -2170,7 +2178,24 @@ mod tests {
             assert!(near.check(body).is_ok() && near.check_divergence(body).is_ok());
             let inside = make(0.299);
             assert!(inside.screen_healthy(body));
+            // Outside the screen's band the exact check decides: a tiny density with a
+            // small momentum (speed 10, refused), and huge populations that cancel (ρ and
+            // u healthy, accepted).
             let n = geom.index(20, 21, 2);
+            let slot = geom.box_nodes();
+            let mut thin = make(0.02);
+            let g0: Vec<f64> = (0..Q).map(|i| thin.f[i * slot + n].to_f64()).collect();
+            let drho: f64 = g0.iter().sum();
+            thin.f[n] = T::from_f64(g0[0] - drho - 1.0 + 1e-3);
+            thin.f[slot + n] = T::from_f64(g0[1] + 1e-2);
+            assert!(!thin.screen_healthy(body));
+            assert!(thin.check(body).is_err() && thin.check_divergence(body).is_err());
+            let mut cancel = make(0.02);
+            cancel.f[n] = T::from_f64(cancel.f[n].to_f64() + 3.0);
+            cancel.f[slot + n] = T::from_f64(cancel.f[slot + n].to_f64() - 1.5);
+            cancel.f[2 * slot + n] = T::from_f64(cancel.f[2 * slot + n].to_f64() - 1.5);
+            assert!(!cancel.screen_healthy(body), "|g| > 0.5");
+            assert!(cancel.check(body).is_ok() && cancel.check_divergence(body).is_ok());
             for bad in [f64::NAN, f64::INFINITY] {
                 let mut f = make(0.02);
                 f.f[3 * geom.box_nodes() + n] = T::from_f64(bad);
