@@ -26,9 +26,9 @@
 //! the sweep of the other planes (`Fluid::step_overlapped`; the evaluation moved there from
 //! between the two sweeps in session 13). The order of the arithmetic is unchanged: the run
 //! is bit-identical to the plain order (tests in `tests/state.rs`). At capsule diameter 32
-//! the coupling's 1.5 thread-ms per step then cost the step about a third of that, the
-//! bandwidth the sweeping thread alone leaves unused (docs/performance.md, sessions 6 and
-//! 13).
+//! the coupling's 1.2 thread-ms per step then cost the step 0.35–0.55 of that, the share of
+//! the sweep rate that the coupling's core does not deliver meanwhile (docs/performance.md,
+//! sessions 6, 13 and 14).
 //!
 //! Units: lattice units inside; [`Observation`] reports dimensionless γ̇m t, r/R, D12 and
 //! relative errors. The migration time T* is the first time the centroid's distance to the
@@ -708,9 +708,10 @@ impl<T: Real> Overlap<T> for SplitCoupling<'_, '_> {
 
 /// What a step's bookkeeping needs from the final marker positions X^{n+1}: the largest
 /// marker displacement over the step beyond the divergence limit (the speed check) and the
-/// centroid (the migration tracking). A split step computes it on the coupling's thread
-/// beside the sweep, where it costs the step about 0.37 of its time instead of all of it
-/// (docs/performance.md, session 13); the values are the same either way.
+/// centroid (the migration tracking), and the next step's held planes. A split step computes
+/// it on the coupling's thread beside the sweep, where it costs the step a fraction of its
+/// time (0.35–0.55, docs/performance.md, session 14) instead of all of it; the values are the
+/// same either way.
 #[derive(Debug, Clone, Copy)]
 struct StepTrack {
     /// Largest |X^{n+1} − X^n| above [`capsim_lattice::fluid::DIVERGENCE_SPEED`] (Δx; 0 if
@@ -1719,7 +1720,8 @@ impl<T: Real> CapsuleInTube<T> {
         // The support of X^n: computed at the end of the last step on the coupling's thread
         // (`StepTrack`), unless the positions were set since (a restored state).
         let cached = self.next_support.take();
-        let held = (self.overlap && self.params.integrator.reads_fluid_once())
+        let held = self
+            .splits_steps()
             .then(|| match cached {
                 Some((at, support)) if at == self.steps => support,
                 _ => support_planes(self.ibm.kernel, &self.geom, &self.positions),
@@ -1827,13 +1829,12 @@ impl<T: Real> CapsuleInTube<T> {
             other => other,
         })?;
         self.steps += 1;
-        let splits = self.overlap && self.params.integrator.reads_fluid_once();
         let track = track.unwrap_or_else(|| {
             StepTrack::of(
                 &self.membrane,
                 &self.previous,
                 &self.positions,
-                splits.then_some((self.ibm.kernel, &self.geom)),
+                self.splits_steps().then_some((self.ibm.kernel, &self.geom)),
             )
         });
         self.next_support = track.support.map(|support| (self.steps, support));
@@ -1855,6 +1856,12 @@ impl<T: Real> CapsuleInTube<T> {
             self.check()?;
         }
         Ok(())
+    }
+
+    /// Whether steps are split (`Fluid::step_overlapped`): overlap on and an integrator that
+    /// reads the fluid once per step.
+    fn splits_steps(&self) -> bool {
+        self.overlap && self.params.integrator.reads_fluid_once()
     }
 
     /// What to change when the membrane reached the wall. The interpolated bounce-back rules

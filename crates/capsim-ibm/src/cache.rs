@@ -193,28 +193,21 @@ impl NodeCache {
             let count = (i0..width).take_while(|&i| l[0][i] != OUTSIDE).count();
             let (lx, bits) = (l[0][i0], (1u64 << count) - 1);
             let (word, shift) = (lx / 64, lx % 64);
-            // Almost every marker: the whole support inside the lattice and the 4 (3, 2) bits
-            // of a row in one word. The same bits as the loop below, without its tests.
-            if count == width && shift + count <= 64 && l[1][..width].iter().all(|&y| y != OUTSIDE)
-            {
-                let set = bits << shift;
-                for k in 0..width {
-                    let plane = ey * l[2][k];
-                    for j in 0..width {
-                        self.need[(l[1][j] + plane) * words + word] |= set;
-                    }
-                }
-                continue;
-            }
+            // A row's bits, in its word and (rarely) the next one, the same for every row.
+            let (low, high) = (
+                bits << shift,
+                (shift + count > 64).then(|| bits >> (64 - shift)),
+            );
             for k in 0..width {
+                let plane = ey * l[2][k];
                 for j in 0..width {
                     if l[1][j] == OUTSIDE {
                         continue;
                     }
-                    let w = (l[1][j] + ey * l[2][k]) * words + word;
-                    self.need[w] |= bits << shift;
-                    if shift + count > 64 {
-                        self.need[w + 1] |= bits >> (64 - shift);
+                    let w = (l[1][j] + plane) * words + word;
+                    self.need[w] |= low;
+                    if let Some(high) = high {
+                        self.need[w + 1] |= high;
                     }
                 }
             }

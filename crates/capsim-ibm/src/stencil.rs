@@ -48,13 +48,7 @@ impl Stencil {
     /// The support of a marker at `p` (lattice units) with `kernel` on `geom`.
     #[inline]
     pub fn new(kernel: Kernel, geom: &Geometry, p: Vec3) -> Stencil {
-        let mut s = Stencil::new_positions(kernel, geom, p);
-        for (a, c) in [p.x, p.y, p.z].into_iter().enumerate() {
-            let (first, w) = kernel.weights(c);
-            debug_assert_eq!(first, s.first[a], "same first node as new_positions");
-            s.w[a] = w;
-        }
-        s
+        Stencil::with_indices(geom, Weights::new(kernel, p))
     }
 
     /// [`Stencil::new`] and the derivatives of its weights with respect to the marker
@@ -66,30 +60,24 @@ impl Stencil {
         geom: &Geometry,
         p: Vec3,
     ) -> (Stencil, [[f64; MAX_SUPPORT]; 3]) {
-        let mut s = Stencil::new_positions(kernel, geom, p);
-        let mut dw = [[0.0; MAX_SUPPORT]; 3];
-        for (a, c) in [p.x, p.y, p.z].into_iter().enumerate() {
-            let (_, w, d) = kernel.weights_and_derivatives(c);
-            s.w[a] = w;
-            dw[a] = d;
-        }
-        (s, dw)
+        let (w, dw) = Weights::with_derivatives(kernel, p);
+        (Stencil::with_indices(geom, w), dw)
     }
 
-    /// The node coordinates of [`Stencil::new`] with zero weights.
+    /// The stencil of the weights `ws`: their first node and width, and the lattice indices
+    /// of the support (bounded along x, and along y in a tube; wrapped along z, and along y
+    /// in a channel).
     #[inline]
-    fn new_positions(kernel: Kernel, geom: &Geometry, p: Vec3) -> Stencil {
-        let h = kernel.half_width();
-        let f = [p.x, p.y, p.z].map(|c| crate::kernel::floor_i64(c - h) + 1);
+    fn with_indices(geom: &Geometry, ws: Weights) -> Stencil {
+        let (f, width) = (ws.first, ws.width);
         let y_periodic = matches!(geom.shape, Shape::Channel { .. });
-        let width = kernel.support();
         let mut s = Stencil {
             width,
             xs: [OUTSIDE; MAX_SUPPORT],
             ys: [OUTSIDE; MAX_SUPPORT],
             zs: periodic_run(f[2], geom.nz, width),
             first: f,
-            w: [[0.0; MAX_SUPPORT]; 3],
+            w: ws.w,
         };
         let bounded = |v: i64, n: usize| {
             if v >= 0 && (v as usize) < n {
@@ -151,10 +139,9 @@ impl Stencil {
 
 /// The per-axis weights of a marker's support without its lattice indices: what the box
 /// passes (interpolation from the node cache, spreading into the plane buffers) need, since
-/// they take the support's box coordinates from their [`crate::frame::Frame`]. The fields
-/// are those of [`Stencil`], bit for bit (the same kernel calls); building a `Stencil` also
-/// wraps and bounds three index runs and copies 250 bytes, which cost the two passes about
-/// 0.6 M instructions per step at d0 = 32 (session 14).
+/// they take the support's box coordinates from their [`crate::frame::Frame`]. A [`Stencil`]
+/// is these weights plus the wrapped and bounded index runs, which cost the two passes about
+/// 0.6 M instructions per step at d0 = 32 when they built whole stencils (session 14).
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Weights {
     /// Nodes per direction (the kernel support).
@@ -176,7 +163,8 @@ impl Default for Weights {
 }
 
 impl Weights {
-    /// The weights of [`Stencil::new`] at `p`.
+    /// The first node (⌊x − h⌋ + 1 per axis, h the kernel's half-width) and the weights of
+    /// the support of a marker at `p`.
     #[inline]
     pub fn new(kernel: Kernel, p: Vec3) -> Weights {
         let mut s = Weights {
@@ -189,7 +177,8 @@ impl Weights {
         s
     }
 
-    /// The weights and derivatives of [`Stencil::with_derivatives`] at `p`.
+    /// [`Weights::new`] and the derivatives of the weights with respect to the marker
+    /// coordinates (as [`Kernel::weight_derivatives`], bit for bit).
     #[inline]
     pub fn with_derivatives(kernel: Kernel, p: Vec3) -> (Weights, [[f64; MAX_SUPPORT]; 3]) {
         let mut s = Weights {
@@ -243,42 +232,5 @@ pub fn wall_velocity(geom: &Geometry, x: i64) -> [f64; 3] {
                 velocity_hi
             }
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use capsim_lattice::Geometry;
-
-    /// The box passes' weights are the stencil's, bit for bit, for every kernel, around
-    /// integer and half-integer coordinates, at the tube's wall and across the periodic end.
-    #[test]
-    fn weights_are_the_stencils() {
-        let geom = Geometry::tube(5.0, [0.3, 0.6], 10).unwrap();
-        let mut checked = 0;
-        for kernel in [Kernel::Peskin4, Kernel::Roma3, Kernel::Hat2] {
-            for &c in &[0.0, 0.5, 1.0 - 1e-12, 2.25, 5.5, 6.0, 9.99, 10.3, -0.4] {
-                let p = Vec3::new(6.0 + 0.37 * c, 5.5 - 0.21 * c, c);
-                let s = Stencil::new(kernel, &geom, p);
-                let (sd, dw) = Stencil::with_derivatives(kernel, &geom, p);
-                let w = Weights::new(kernel, p);
-                let (wd, dwd) = Weights::with_derivatives(kernel, p);
-                for (st, ws) in [(&s, &w), (&sd, &wd)] {
-                    assert_eq!(ws.width, st.width);
-                    assert_eq!(ws.first, st.first);
-                    assert_eq!(
-                        ws.w.map(|r| r.map(f64::to_bits)),
-                        st.w.map(|r| r.map(f64::to_bits))
-                    );
-                }
-                assert_eq!(
-                    dwd.map(|r| r.map(f64::to_bits)),
-                    dw.map(|r| r.map(f64::to_bits))
-                );
-                checked += 1;
-            }
-        }
-        assert_eq!(checked, 27);
     }
 }

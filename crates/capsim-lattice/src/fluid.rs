@@ -1111,55 +1111,51 @@ fn screen_row_impl<T: Real>(
     ok
 }
 
-/// One `#[target_feature]` copy of [`screen_row_impl`] per instruction set.
-macro_rules! screen_row_for {
-    ($name:ident, $features:literal) => {
-        #[cfg(target_arch = "x86_64")]
-        #[target_feature(enable = $features)]
+/// One `#[target_feature]` copy of a generic kernel `$impl_` (its body `#[inline(always)]`)
+/// per instruction set, and `$name(simd, ..)`, which calls the copy for `simd` (as the sweep's
+/// `sweep_rows_for` does): each copy is vectorized for its features.
+macro_rules! simd_dispatch {
+    ($(#[$doc:meta])* fn $name:ident / $impl_:ident ($($arg:ident: $ty:ty),* $(,)?) $(-> $ret:ty)?) => {
+        $(#[$doc])*
         #[allow(clippy::too_many_arguments)]
-        unsafe fn $name<T: Real>(
-            f: &[T],
-            bases: &[usize; Q],
-            n0: usize,
-            len: usize,
-            field: Option<[&[T]; 3]>,
-            uniform: [f64; 3],
-            lim2: f64,
-        ) -> bool {
-            screen_row_impl(f, bases, n0, len, field, uniform, lim2)
+        fn $name<T: Real>(simd: SimdLevel, $($arg: $ty),*) $(-> $ret)? {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx512f,avx512vl,avx512dq,avx512bw,avx2")]
+                #[allow(clippy::too_many_arguments)]
+                unsafe fn avx512<T: Real>($($arg: $ty),*) $(-> $ret)? {
+                    $impl_($($arg),*)
+                }
+                #[target_feature(enable = "avx2")]
+                #[allow(clippy::too_many_arguments)]
+                unsafe fn avx2<T: Real>($($arg: $ty),*) $(-> $ret)? {
+                    $impl_($($arg),*)
+                }
+                // SAFETY: the lattice's SimdLevel is at most what the CPU supports (detected;
+                // CAPSIM_SIMD can only lower it).
+                match simd {
+                    SimdLevel::Avx512 => return unsafe { avx512($($arg),*) },
+                    SimdLevel::Avx2 => return unsafe { avx2($($arg),*) },
+                    SimdLevel::Baseline => {}
+                }
+            }
+            let _ = simd;
+            $impl_($($arg),*)
         }
     };
 }
-screen_row_for!(screen_row_avx512, "avx512f,avx512vl,avx512dq,avx512bw,avx2");
-screen_row_for!(screen_row_avx2, "avx2");
 
-/// [`screen_row_impl`] compiled for `simd`.
-#[allow(clippy::too_many_arguments)]
-fn screen_row<T: Real>(
-    simd: SimdLevel,
-    f: &[T],
-    bases: &[usize; Q],
-    n0: usize,
-    len: usize,
-    field: Option<[&[T]; 3]>,
-    uniform: [f64; 3],
-    lim2: f64,
-) -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        // SAFETY: the lattice's SimdLevel is at most what the CPU supports.
-        match simd {
-            SimdLevel::Avx512 => {
-                return unsafe { screen_row_avx512(f, bases, n0, len, field, uniform, lim2) }
-            }
-            SimdLevel::Avx2 => {
-                return unsafe { screen_row_avx2(f, bases, n0, len, field, uniform, lim2) }
-            }
-            SimdLevel::Baseline => {}
-        }
-    }
-    let _ = simd;
-    screen_row_impl(f, bases, n0, len, field, uniform, lim2)
+simd_dispatch! {
+    /// [`screen_row_impl`] compiled for `simd`.
+    fn screen_row / screen_row_impl(
+        f: &[T],
+        bases: &[usize; Q],
+        n0: usize,
+        len: usize,
+        field: Option<[&[T]; 3]>,
+        uniform: [f64; 3],
+        lim2: f64
+    ) -> bool
 }
 
 /// Run `f(0..n)` serially, or in parallel on the current rayon pool.
@@ -1720,57 +1716,16 @@ fn stats_chunk_impl<T: Real>(
     }
 }
 
-/// One `#[target_feature]` copy of [`stats_chunk_impl`] per instruction set (as the sweep's
-/// `sweep_rows_for`): the body is `#[inline(always)]`, so each copy is vectorized for its
-/// features.
-macro_rules! stats_chunk_for {
-    ($name:ident, $features:literal) => {
-        #[cfg(target_arch = "x86_64")]
-        #[target_feature(enable = $features)]
-        unsafe fn $name<T: Real>(
-            f: &[T],
-            bases: &[usize; Q],
-            len: usize,
-            field: Option<[&[T]; 3]>,
-            uniform: [f64; 3],
-            sums: &mut [[f64; STATS_CHUNK]; 4],
-        ) {
-            stats_chunk_impl(f, bases, len, field, uniform, sums)
-        }
-    };
-}
-stats_chunk_for!(
-    stats_chunk_avx512,
-    "avx512f,avx512vl,avx512dq,avx512bw,avx2"
-);
-stats_chunk_for!(stats_chunk_avx2, "avx2");
-
-/// [`stats_chunk_impl`] compiled for `simd`.
-fn stats_chunk<T: Real>(
-    simd: SimdLevel,
-    f: &[T],
-    bases: &[usize; Q],
-    len: usize,
-    field: Option<[&[T]; 3]>,
-    uniform: [f64; 3],
-    sums: &mut [[f64; STATS_CHUNK]; 4],
-) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        // SAFETY: the lattice's SimdLevel is at most what the CPU supports (detected;
-        // CAPSIM_SIMD can only lower it).
-        match simd {
-            SimdLevel::Avx512 => {
-                return unsafe { stats_chunk_avx512(f, bases, len, field, uniform, sums) }
-            }
-            SimdLevel::Avx2 => {
-                return unsafe { stats_chunk_avx2(f, bases, len, field, uniform, sums) }
-            }
-            SimdLevel::Baseline => {}
-        }
-    }
-    let _ = simd;
-    stats_chunk_impl(f, bases, len, field, uniform, sums)
+simd_dispatch! {
+    /// [`stats_chunk_impl`] compiled for `simd`.
+    fn stats_chunk / stats_chunk_impl(
+        f: &[T],
+        bases: &[usize; Q],
+        len: usize,
+        field: Option<[&[T]; 3]>,
+        uniform: [f64; 3],
+        sums: &mut [[f64; STATS_CHUNK]; 4]
+    )
 }
 
 /// Wall entries requested ahead of the wall pass, about one row's links (a row of the
