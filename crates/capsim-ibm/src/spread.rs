@@ -392,66 +392,29 @@ pub fn spread<T: Real>(
         }
     }
     let (size, _) = axes(geom);
-    let plane = geom.nx * geom.ny;
-    let field = force_field
-        .each_mut()
-        .map(|f| SharedField(f.as_mut_ptr(), f.len()));
-    let per_task = ez.div_ceil(tasks).max(1);
-    let (plans_ref, lists, fluid_mask, words) = (&plans, &sb.plane_markers, &sb.fluid, sb.words);
-    // One task: box planes `first ..` (as many as `spans` holds) with one plane buffer.
-    let task = |(t, (buf, spans)): TaskSlices<'_, T>| {
-        let pb = ex * ey;
-        for (q, spans) in spans.chunks_mut(ey).enumerate() {
-            let lz = t * per_task + q;
-            let list = &lists[lz];
-            if list.is_empty() {
-                continue;
-            }
-            let mask = &fluid_mask[ey * lz * words..][..ey * words];
-            for &m in list {
-                let pl = &plans_ref[m as usize];
-                match pl.st.width {
-                    4 if pl.all_fluid => add_marker::<T, 4>(pl, lz, ex, buf, spans),
-                    3 if pl.all_fluid => add_marker::<T, 3>(pl, lz, ex, buf, spans),
-                    2 if pl.all_fluid => add_marker::<T, 2>(pl, lz, ex, buf, spans),
-                    _ => add_marker_general(pl, lz, ex, buf, spans, mask, words),
-                }
-            }
-            // Write-back of the rows written by this spread; the buffer rows return to zero.
-            // Only fluid nodes ever receive a contribution (add_marker takes only supports
-            // that are all fluid, add_marker_general tests each node), so a solid node's
-            // entry is +0 and adding it leaves the field's +0 there unchanged: the field is
-            // the one of a write-back of the fluid nodes alone, bit for bit, and the rows add
-            // as contiguous vectors.
-            let z = frame.lattice(2, lz, size[2]);
-            // SAFETY: lattice plane z belongs to box plane lz of this task only.
-            let mut fields = field.map(|f| unsafe { f.plane(z, plane) });
-            for (ly, span) in spans.iter_mut().enumerate() {
-                if span.0 & FRESH == 0 {
-                    continue;
-                }
-                span.0 &= !FRESH;
-                let (lo, hi) = (span.0 as usize, span.1 as usize);
-                let n = geom.index(frame.origin[0] + lo, frame.lattice(1, ly, size[1]), 0);
-                for (c, f) in fields.iter_mut().enumerate() {
-                    let row = &mut buf[c * pb + ly * ex + lo..c * pb + ly * ex + hi];
-                    for (d, e) in f[n..n + row.len()].iter_mut().zip(row.iter_mut()) {
-                        *d += *e;
-                        *e = T::ZERO;
-                    }
-                }
-            }
-        }
+    let ctx = PlaneTasks {
+        plans: &plans,
+        lists: &sb.plane_markers,
+        fluid_mask: &sb.fluid,
+        words: sb.words,
+        frame,
+        size,
+        geom,
+        per_task: ez.div_ceil(tasks).max(1),
+        field: force_field
+            .each_mut()
+            .map(|f| SharedField(f.as_mut_ptr(), f.len())),
     };
+    let per_task = ctx.per_task;
     let buf = typed::<T>(&mut sb.buf_f32, &mut sb.buf_f64);
     let spans = &mut sb.spans;
     let avx2 = crate::cache::has_avx2();
-    let task = |a| {
+    let task = |(t, (buf, spans)): TaskSlices<'_, T>| {
         if avx2 {
             // SAFETY: the CPU has AVX2 (checked at run time).
-            unsafe { with_avx2(|| task(a)) }
+            unsafe { ctx.run_avx2(t, buf, spans) }
         } else {
-            task(a)
+            ctx.run(t, buf, spans)
         }
     };
     if pool {
@@ -469,14 +432,91 @@ pub fn spread<T: Real>(
     Ok(report)
 }
 
-/// Runs `f` compiled with AVX2 (the 4-lane f64 products and conversions of
-/// [`add_marker`] become single instructions; the values are the same IEEE operations).
-///
-/// # Safety
-/// The CPU must have AVX2.
-#[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx2"))]
-unsafe fn with_avx2<R>(f: impl FnOnce() -> R) -> R {
-    f()
+/// The plane tasks of one spread (pass 2 of [`spread`]): what every task reads, and the
+/// force field that each writes in its own lattice planes only.
+struct PlaneTasks<'a, T> {
+    plans: &'a [SpreadPlan],
+    /// Markers whose support reaches each box plane, in marker order.
+    lists: &'a [Vec<u32>],
+    /// Fluid bits of the box rows, `words` per row.
+    fluid_mask: &'a [u64],
+    words: usize,
+    frame: Frame,
+    size: [usize; 3],
+    geom: &'a Geometry,
+    /// Box planes per task.
+    per_task: usize,
+    field: [SharedField<T>; 3],
+}
+
+impl<T: Real> PlaneTasks<'_, T> {
+    /// Task `t`: box planes `t · per_task ..` (as many as `spans` holds, `ey` rows each) with
+    /// one plane buffer `buf` (three component planes). Adds the contributions of each
+    /// plane's markers into the buffer, then the rows written into the field.
+    ///
+    /// `inline(always)`: it is compiled into [`PlaneTasks::run_avx2`] with AVX2, where the
+    /// 4-lane f64 products and conversions of [`add_marker`] are single instructions (a
+    /// closure called from a `target_feature` function is not inlined into it, and ran with
+    /// SSE2's 2-lane halves until session 15). The values are the same IEEE operations.
+    #[inline(always)]
+    fn run(&self, t: usize, buf: &mut [T], spans: &mut [(u32, u32)]) {
+        let [ex, ey, _] = self.frame.extent;
+        let (frame, size, words) = (self.frame, self.size, self.words);
+        let plane = self.geom.nx * self.geom.ny;
+        let pb = ex * ey;
+        for (q, spans) in spans.chunks_mut(ey).enumerate() {
+            let lz = t * self.per_task + q;
+            let list = &self.lists[lz];
+            if list.is_empty() {
+                continue;
+            }
+            let mask = &self.fluid_mask[ey * lz * words..][..ey * words];
+            for &m in list {
+                let pl = &self.plans[m as usize];
+                match pl.st.width {
+                    4 if pl.all_fluid => add_marker::<T, 4>(pl, lz, ex, buf, spans),
+                    3 if pl.all_fluid => add_marker::<T, 3>(pl, lz, ex, buf, spans),
+                    2 if pl.all_fluid => add_marker::<T, 2>(pl, lz, ex, buf, spans),
+                    _ => add_marker_general(pl, lz, ex, buf, spans, mask, words),
+                }
+            }
+            // Write-back of the rows written by this spread; the buffer rows return to zero.
+            // Only fluid nodes ever receive a contribution (add_marker takes only supports
+            // that are all fluid, add_marker_general tests each node), so a solid node's
+            // entry is +0 and adding it leaves the field's +0 there unchanged: the field is
+            // the one of a write-back of the fluid nodes alone, bit for bit, and the rows add
+            // as contiguous vectors.
+            let z = frame.lattice(2, lz, size[2]);
+            // SAFETY: lattice plane z belongs to box plane lz of this task only.
+            let mut fields = self.field.map(|f| unsafe { f.plane(z, plane) });
+            for (ly, span) in spans.iter_mut().enumerate() {
+                if span.0 & FRESH == 0 {
+                    continue;
+                }
+                span.0 &= !FRESH;
+                let (lo, hi) = (span.0 as usize, span.1 as usize);
+                let n = self
+                    .geom
+                    .index(frame.origin[0] + lo, frame.lattice(1, ly, size[1]), 0);
+                for (c, f) in fields.iter_mut().enumerate() {
+                    let row = &mut buf[c * pb + ly * ex + lo..c * pb + ly * ex + hi];
+                    for (d, e) in f[n..n + row.len()].iter_mut().zip(row.iter_mut()) {
+                        *d += *e;
+                        *e = T::ZERO;
+                    }
+                }
+            }
+        }
+    }
+
+    /// [`PlaneTasks::run`] compiled with AVX2.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2.
+    #[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx2"))]
+    unsafe fn run_avx2(&self, t: usize, buf: &mut [T], spans: &mut [(u32, u32)]) {
+        self.run(t, buf, spans)
+    }
 }
 
 /// Adds the contributions of marker `pl` to box plane `lz` (the task's plane buffers `buf`,
