@@ -68,10 +68,24 @@ pub(crate) fn corners(positions: &[Vec3], t: &[usize; 3], o: Vec3) -> (Vec3, Vec
 
 /// Enclosed volume and centroid only (cheaper than [`moments`]): `(V, x̄)`.
 pub fn volume_centroid(positions: &[Vec3], triangles: &[[usize; 3]]) -> (f64, Vec3) {
+    volume_centroid_with(positions, triangles, true)
+}
+
+/// [`volume_centroid`]; with `lanes`, four triangles at a time in AVX2 where the CPU has it
+/// (the same values bit for bit, see `tri4`).
+pub(crate) fn volume_centroid_with(
+    positions: &[Vec3],
+    triangles: &[[usize; 3]],
+    lanes: bool,
+) -> (f64, Vec3) {
     let o = positions.first().copied().unwrap_or(Vec3::ZERO);
     let mut v6 = 0.0;
     let mut first = Vec3::ZERO;
-    for t in triangles {
+    let done = tri4_lanes!(
+        lanes,
+        crate::tri4::volume_first_moment(positions, triangles, o, &mut v6, &mut first)
+    );
+    for t in &triangles[done..] {
         let (a, b, c) = corners(positions, t, o);
         let w = a.dot(b.cross(c));
         v6 += w;
@@ -94,10 +108,20 @@ pub fn area(positions: &[Vec3], triangles: &[[usize; 3]]) -> f64 {
 /// The centroid of [`moments`] alone, bit for bit (the same operations in the same order),
 /// without the second moment: a third of the work, for the migration tracking of every step.
 pub fn centroid(positions: &[Vec3], triangles: &[[usize; 3]]) -> Vec3 {
+    centroid_with(positions, triangles, true)
+}
+
+/// [`centroid`]; with `lanes`, four triangles at a time in AVX2 where the CPU has it (the
+/// same value bit for bit, see `tri4`).
+pub(crate) fn centroid_with(positions: &[Vec3], triangles: &[[usize; 3]], lanes: bool) -> Vec3 {
     let o = positions.first().copied().unwrap_or(Vec3::ZERO);
     let mut v = 0.0;
     let mut first = Vec3::ZERO;
-    for t in triangles {
+    let done = tri4_lanes!(
+        lanes,
+        crate::tri4::centroid_moment(positions, triangles, o, &mut v, &mut first)
+    );
+    for t in &triangles[done..] {
         let (a, b, c) = corners(positions, t, o);
         let vt = a.dot(b.cross(c)) / 6.0;
         v += vt;

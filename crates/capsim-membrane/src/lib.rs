@@ -13,6 +13,27 @@
 //! The crate does not depend on the fluid solver.
 #![warn(missing_docs)]
 
+/// The number of leading triangles that the AVX2 pass `$call` of [`tri4`] handled: 0 when
+/// `$lanes` is false, without AVX2, or off x86_64 (the caller's scalar loop then takes them
+/// all).
+macro_rules! tri4_lanes {
+    ($lanes:expr, $call:expr) => {{
+        #[cfg(target_arch = "x86_64")]
+        let done = if $lanes && crate::tri4::available() {
+            // SAFETY: the CPU has AVX2 (checked just above).
+            unsafe { $call }
+        } else {
+            0
+        };
+        #[cfg(not(target_arch = "x86_64"))]
+        let done = {
+            let _ = $lanes;
+            0
+        };
+        done
+    }};
+}
+
 pub mod bench;
 pub mod bending;
 pub mod diagnostics;
@@ -22,6 +43,8 @@ pub mod geometry;
 pub mod membrane;
 pub mod mesh;
 pub mod rng;
+#[cfg(target_arch = "x86_64")]
+mod tri4;
 pub mod vec3;
 pub mod verify;
 pub mod volume;

@@ -4,7 +4,9 @@ use serde::{Deserialize, Serialize};
 use std::ops::{Add, AddAssign, Div, Index, IndexMut, Mul, Neg, Sub, SubAssign};
 
 /// Cartesian 3-vector. Positions are in lattice spacings Δx, forces in lattice force units.
+/// `repr(C)`: x, y, z at offsets 0, 8, 16, which the AVX2 triangle passes gather from.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[repr(C)]
 pub struct Vec3 {
     /// x component.
     pub x: f64,

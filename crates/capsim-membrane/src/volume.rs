@@ -14,7 +14,7 @@
 //! E_V = k_V (V − V0)²/(2 V0),  F_n = −k_V (V/V0 − 1) ∂V/∂x_n  (physics.md §4).
 
 use crate::error::MembraneError;
-use crate::geometry::{corners, volume, volume_centroid};
+use crate::geometry::{corners, volume, volume_centroid_with};
 use crate::vec3::Vec3;
 use serde::Serialize;
 
@@ -107,12 +107,17 @@ fn volume_centroid_gradient(
     gradient: &mut [Vec3],
     positions: &[Vec3],
     triangles: &[[usize; 3]],
+    lanes: bool,
 ) -> (f64, Vec3) {
     gradient.iter_mut().for_each(|g| *g = Vec3::ZERO);
     let o = positions.first().copied().unwrap_or(Vec3::ZERO);
     let mut v6 = 0.0;
     let mut first = Vec3::ZERO;
-    for t in triangles {
+    let done = tri4_lanes!(
+        lanes && gradient.len() == positions.len(),
+        crate::tri4::volume_gradient_moment(gradient, positions, triangles, o, &mut v6, &mut first)
+    );
+    for t in &triangles[done..] {
         let (a, b, c) = corners(positions, t, o);
         let bc = b.cross(c);
         let w = a.dot(bc);
@@ -138,7 +143,7 @@ pub fn correct_volume(
     v0: f64,
     recentre: bool,
 ) -> Result<VolumeCorrection, MembraneError> {
-    correct(positions, gradient, triangles, v0, recentre, true)
+    correct(positions, gradient, triangles, v0, recentre, true, true)
         .map(|r| r.expect("reported when asked"))
 }
 
@@ -153,10 +158,12 @@ pub fn correct_volume_unreported(
     v0: f64,
     recentre: bool,
 ) -> Result<(), MembraneError> {
-    correct(positions, gradient, triangles, v0, recentre, false).map(|_| ())
+    correct(positions, gradient, triangles, v0, recentre, false, true).map(|_| ())
 }
 
-/// The correction of [`correct_volume`]; the report (`Some`) only with `report`.
+/// The correction of [`correct_volume`]; the report (`Some`) only with `report`. With
+/// `lanes`, the triangle passes run four triangles at a time in AVX2 where the CPU has it
+/// (the same positions bit for bit, see `tri4`; test `lane_passes_are_the_scalar_ones`).
 fn correct(
     positions: &mut [Vec3],
     gradient: &mut [Vec3],
@@ -164,6 +171,7 @@ fn correct(
     v0: f64,
     recentre: bool,
     report: bool,
+    lanes: bool,
 ) -> Result<Option<VolumeCorrection>, MembraneError> {
     if gradient.len() != positions.len() {
         return Err(MembraneError::LengthMismatch {
@@ -179,15 +187,20 @@ fn correct(
             range: "(0, inf)",
         });
     }
-    let (v_before, c_before) = volume_centroid_gradient(gradient, positions, triangles);
+    let (v_before, c_before) = volume_centroid_gradient(gradient, positions, triangles, lanes);
     if v_before.is_nan() || v_before <= 0.0 {
         return Err(MembraneError::NonPositiveVolume { volume: v_before });
     }
     // Cubic 6V(α) = c0 + c1 α + c2 α² + c3 α³ (local origin o = first node, moved with it).
     let o = positions[0];
     let go = gradient[0];
-    let (mut c0, mut c1, mut c2, mut c3) = (0.0, 0.0, 0.0, 0.0);
-    for t in triangles {
+    let mut sums = [0.0; 4];
+    let done = tri4_lanes!(
+        lanes,
+        crate::tri4::cubic(positions, gradient, triangles, o, go, &mut sums)
+    );
+    let [mut c0, mut c1, mut c2, mut c3] = sums;
+    for t in &triangles[done..] {
         let (a, b, c) = corners(positions, t, o);
         let (ga, gb, gc) = (
             gradient[t[0]] - go,
@@ -242,7 +255,7 @@ fn correct(
     if !report && !recentre {
         return Ok(None);
     }
-    let (v_mid, c_mid) = volume_centroid(positions, triangles);
+    let (v_mid, c_mid) = volume_centroid_with(positions, triangles, lanes);
     let shift_normal = (c_mid - c_before).norm();
     let (mut v_after, mut c_after) = (v_mid, c_mid);
     if recentre {
@@ -252,7 +265,7 @@ fn correct(
             return Ok(None);
         }
         // A rigid translation leaves V unchanged and moves x̄ by exactly d.
-        (v_after, c_after) = volume_centroid(positions, triangles);
+        (v_after, c_after) = volume_centroid_with(positions, triangles, lanes);
     }
     Ok(Some(VolumeCorrection {
         relative_error_before: rel_before,
@@ -280,8 +293,8 @@ mod tests {
             .collect();
         crate::rng::perturb(&mut x, 0.2, 3);
         let mut g1 = vec![Vec3::new(1.0, 2.0, 3.0); x.len()];
-        let (v1, c1) = volume_centroid_gradient(&mut g1, &x, &m.triangles);
-        let (v2, c2) = volume_centroid(&x, &m.triangles);
+        let (v1, c1) = volume_centroid_gradient(&mut g1, &x, &m.triangles, false);
+        let (v2, c2) = crate::geometry::volume_centroid(&x, &m.triangles);
         let mut g2 = vec![Vec3::ZERO; x.len()];
         volume_gradient(&mut g2, &x, &m.triangles);
         assert_eq!(v1.to_bits(), v2.to_bits());
@@ -321,6 +334,51 @@ mod tests {
                     assert_eq!(a[k].to_bits(), b[k].to_bits(), "recentre {recentre}");
                 }
             }
+        }
+    }
+
+    /// The AVX2 lanes of `tri4` give the scalar passes bit for bit: the volume, centroid
+    /// and gradient pass, the volume–centroid and centroid passes (on the whole mesh and on
+    /// triangle lists of every remainder mod 4, which the scalar tail finishes), and the
+    /// corrected positions with and without the report and the recentring.
+    #[test]
+    fn lane_passes_are_the_scalar_ones() {
+        use crate::geometry::{centroid_with, volume_centroid_with};
+        let bits = |v: Vec3| [v.x.to_bits(), v.y.to_bits(), v.z.to_bits()];
+        let m = Mesh::icosphere(3, 10.0).unwrap();
+        let mut x: Vec<Vec3> = m
+            .reference
+            .iter()
+            .map(|&p| p * 1.002 + Vec3::new(25.0, -3.0, 7.5))
+            .collect();
+        crate::rng::perturb(&mut x, 0.1, 11);
+        for cut in 0..4 {
+            let tris = &m.triangles[..m.triangles.len() - cut];
+            let mut g1 = vec![Vec3::ZERO; x.len()];
+            let mut g2 = vec![Vec3::ZERO; x.len()];
+            let (v1, c1) = volume_centroid_gradient(&mut g1, &x, tris, true);
+            let (v2, c2) = volume_centroid_gradient(&mut g2, &x, tris, false);
+            assert_eq!(v1.to_bits(), v2.to_bits(), "cut {cut}");
+            assert_eq!(bits(c1), bits(c2), "cut {cut}");
+            assert!(g1.iter().zip(&g2).all(|(a, b)| bits(*a) == bits(*b)));
+            let (v1, c1) = volume_centroid_with(&x, tris, true);
+            let (v2, c2) = volume_centroid_with(&x, tris, false);
+            assert_eq!((v1.to_bits(), bits(c1)), (v2.to_bits(), bits(c2)));
+            assert_eq!(
+                bits(centroid_with(&x, tris, true)),
+                bits(centroid_with(&x, tris, false))
+            );
+        }
+        let v0 = volume(&m.reference, &m.triangles);
+        let mut g = vec![Vec3::ZERO; x.len()];
+        for (recentre, report) in [(false, false), (true, false), (false, true), (true, true)] {
+            let (mut a, mut b) = (x.clone(), x.clone());
+            let ra = correct(&mut a, &mut g, &m.triangles, v0, recentre, report, true).unwrap();
+            let rb = correct(&mut b, &mut g, &m.triangles, v0, recentre, report, false).unwrap();
+            assert_eq!(ra, rb);
+            assert!(a.iter().zip(&b).all(|(p, q)| bits(*p) == bits(*q)));
+            // The correction did something: the positions moved off the perturbed ones.
+            assert!(a.iter().zip(&x).any(|(p, q)| p != q));
         }
     }
 

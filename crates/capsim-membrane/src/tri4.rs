@@ -1,0 +1,312 @@
+//! The triangle sums of the volume correction and the centroid, four triangles at a time in
+//! AVX2 lanes (session 15).
+//!
+//! Closures are avoided in the lane code: a closure is not compiled with its enclosing
+//! function's target features, so the intrinsics called in it would not be inlined.
+//!
+//! Each lane computes one triangle's terms with the operations of the scalar code in
+//! [`crate::geometry`] and [`crate::volume`], in the same order (no fused multiply–add:
+//! Rust never contracts `a * b + c`), so every term is the scalar term bit for bit. The terms
+//! are then added to the sums lane by lane, in triangle order, as the scalar loop adds them:
+//! the sums, the gradient and the centroid are the scalar ones bit for bit (tests in
+//! `volume.rs` and `geometry.rs`). What the lanes save is the per-triangle arithmetic (the
+//! cross and dot products and the divisions by 6, about 60–110 scalar operations per triangle
+//! and pass); the additions into the sums stay serial. A remainder of fewer than four
+//! triangles takes the scalar code.
+//!
+//! Node coordinates are gathered with `vgatherqpd` from the `repr(C)` [`Vec3`] array, after
+//! each node index was checked against the array length (an index out of range panics, as
+//! the scalar indexing does).
+
+use crate::vec3::Vec3;
+use std::arch::x86_64::*;
+
+/// Whether the CPU has AVX2 (the standard library caches the detection).
+#[inline]
+pub(crate) fn available() -> bool {
+    std::arch::is_x86_feature_detected!("avx2")
+}
+
+/// Four 3-vectors, one per lane.
+#[derive(Clone, Copy)]
+struct V3 {
+    x: __m256d,
+    y: __m256d,
+    z: __m256d,
+}
+
+#[inline(always)]
+unsafe fn sub(a: V3, b: V3) -> V3 {
+    V3 {
+        x: _mm256_sub_pd(a.x, b.x),
+        y: _mm256_sub_pd(a.y, b.y),
+        z: _mm256_sub_pd(a.z, b.z),
+    }
+}
+
+#[inline(always)]
+unsafe fn add(a: V3, b: V3) -> V3 {
+    V3 {
+        x: _mm256_add_pd(a.x, b.x),
+        y: _mm256_add_pd(a.y, b.y),
+        z: _mm256_add_pd(a.z, b.z),
+    }
+}
+
+/// `a * s` per lane ([`Vec3`]'s `Mul<f64>`).
+#[inline(always)]
+unsafe fn scale(a: V3, s: __m256d) -> V3 {
+    V3 {
+        x: _mm256_mul_pd(a.x, s),
+        y: _mm256_mul_pd(a.y, s),
+        z: _mm256_mul_pd(a.z, s),
+    }
+}
+
+/// `a / s` per lane ([`Vec3`]'s `Div<f64>`).
+#[inline(always)]
+unsafe fn div(a: V3, s: __m256d) -> V3 {
+    V3 {
+        x: _mm256_div_pd(a.x, s),
+        y: _mm256_div_pd(a.y, s),
+        z: _mm256_div_pd(a.z, s),
+    }
+}
+
+/// [`Vec3::cross`] per lane, the same products and differences.
+#[inline(always)]
+unsafe fn cross(a: V3, o: V3) -> V3 {
+    V3 {
+        x: _mm256_sub_pd(_mm256_mul_pd(a.y, o.z), _mm256_mul_pd(a.z, o.y)),
+        y: _mm256_sub_pd(_mm256_mul_pd(a.z, o.x), _mm256_mul_pd(a.x, o.z)),
+        z: _mm256_sub_pd(_mm256_mul_pd(a.x, o.y), _mm256_mul_pd(a.y, o.x)),
+    }
+}
+
+/// [`Vec3::dot`] per lane: (x x' + y y') + z z'.
+#[inline(always)]
+unsafe fn dot(a: V3, o: V3) -> __m256d {
+    _mm256_add_pd(
+        _mm256_add_pd(_mm256_mul_pd(a.x, o.x), _mm256_mul_pd(a.y, o.y)),
+        _mm256_mul_pd(a.z, o.z),
+    )
+}
+
+#[inline(always)]
+unsafe fn splat(v: Vec3) -> V3 {
+    V3 {
+        x: _mm256_set1_pd(v.x),
+        y: _mm256_set1_pd(v.y),
+        z: _mm256_set1_pd(v.z),
+    }
+}
+
+#[inline(always)]
+unsafe fn lanes(v: __m256d) -> [f64; 4] {
+    let mut out = [0.0; 4];
+    _mm256_storeu_pd(out.as_mut_ptr(), v);
+    out
+}
+
+#[inline(always)]
+unsafe fn lanes3(v: V3) -> [[f64; 4]; 3] {
+    [lanes(v.x), lanes(v.y), lanes(v.z)]
+}
+
+/// The node indices of corner `c` of triangles `t .. t + 4`, checked against `n` (panics as
+/// the scalar indexing would), times 3: offsets of their x in an array of [`Vec3`].
+#[inline(always)]
+unsafe fn corner_offsets(triangles: &[[usize; 3]], t: usize, c: usize, n: usize) -> __m256i {
+    let i = [
+        triangles[t][c],
+        triangles[t + 1][c],
+        triangles[t + 2][c],
+        triangles[t + 3][c],
+    ];
+    for &k in &i {
+        assert!(k < n, "node index {k} out of range for {n} nodes");
+    }
+    let v = _mm256_set_epi64x(i[3] as i64, i[2] as i64, i[1] as i64, i[0] as i64);
+    _mm256_add_epi64(v, _mm256_slli_epi64::<1>(v))
+}
+
+/// The vectors `nodes[index] − o` of four nodes (offsets from [`corner_offsets`]).
+#[inline(always)]
+unsafe fn gather(nodes: &[Vec3], offsets: __m256i, o: V3) -> V3 {
+    let p = nodes.as_ptr() as *const f64;
+    sub(
+        V3 {
+            x: _mm256_i64gather_pd::<8>(p, offsets),
+            y: _mm256_i64gather_pd::<8>(p.add(1), offsets),
+            z: _mm256_i64gather_pd::<8>(p.add(2), offsets),
+        },
+        o,
+    )
+}
+
+/// The three corners of triangles `t .. t + 4` relative to `o` (`geometry::corners`).
+#[inline(always)]
+unsafe fn corners4(positions: &[Vec3], triangles: &[[usize; 3]], t: usize, o: V3) -> [V3; 3] {
+    let n = positions.len();
+    [
+        gather(positions, corner_offsets(triangles, t, 0, n), o),
+        gather(positions, corner_offsets(triangles, t, 1, n), o),
+        gather(positions, corner_offsets(triangles, t, 2, n), o),
+    ]
+}
+
+/// Triangles handled in lanes: the largest multiple of 4.
+#[inline(always)]
+fn whole(triangles: &[[usize; 3]]) -> usize {
+    triangles.len() / 4 * 4
+}
+
+/// The sums of `geometry::volume_centroid` over the first [`whole`] triangles, continued
+/// from `v6` and `first`; returns the count handled.
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[target_feature(enable = "avx2")]
+pub(crate) unsafe fn volume_first_moment(
+    positions: &[Vec3],
+    triangles: &[[usize; 3]],
+    o: Vec3,
+    v6: &mut f64,
+    first: &mut Vec3,
+) -> usize {
+    let ov = splat(o);
+    for t in (0..whole(triangles)).step_by(4) {
+        let [a, b, c] = corners4(positions, triangles, t, ov);
+        let w = dot(a, cross(b, c));
+        let s = scale(add(add(a, b), c), w);
+        let (w, s) = (lanes(w), lanes3(s));
+        for l in 0..4 {
+            *v6 += w[l];
+            *first += Vec3::new(s[0][l], s[1][l], s[2][l]);
+        }
+    }
+    whole(triangles)
+}
+
+/// The sums of `geometry::centroid` (v += a·(b×c)/6, first += (a+b+c)(vt/4)) over the first
+/// [`whole`] triangles, continued from `v` and `first`; returns the count handled.
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[target_feature(enable = "avx2")]
+pub(crate) unsafe fn centroid_moment(
+    positions: &[Vec3],
+    triangles: &[[usize; 3]],
+    o: Vec3,
+    v: &mut f64,
+    first: &mut Vec3,
+) -> usize {
+    let ov = splat(o);
+    let (six, four) = (_mm256_set1_pd(6.0), _mm256_set1_pd(4.0));
+    for t in (0..whole(triangles)).step_by(4) {
+        let [a, b, c] = corners4(positions, triangles, t, ov);
+        let vt = _mm256_div_pd(dot(a, cross(b, c)), six);
+        let s = scale(add(add(a, b), c), _mm256_div_pd(vt, four));
+        let (vt, s) = (lanes(vt), lanes3(s));
+        for l in 0..4 {
+            *v += vt[l];
+            *first += Vec3::new(s[0][l], s[1][l], s[2][l]);
+        }
+    }
+    whole(triangles)
+}
+
+/// The pass of `volume::volume_centroid_gradient` over the first [`whole`] triangles:
+/// the volume and first-moment sums continued from `v6` and `first`, and the gradient terms
+/// (b×c)/6, (c×a)/6, (a×b)/6 added to `gradient` in triangle order; returns the count
+/// handled. `gradient` must have one entry per node.
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[target_feature(enable = "avx2")]
+pub(crate) unsafe fn volume_gradient_moment(
+    gradient: &mut [Vec3],
+    positions: &[Vec3],
+    triangles: &[[usize; 3]],
+    o: Vec3,
+    v6: &mut f64,
+    first: &mut Vec3,
+) -> usize {
+    let ov = splat(o);
+    let six = _mm256_set1_pd(6.0);
+    for t in (0..whole(triangles)).step_by(4) {
+        let [a, b, c] = corners4(positions, triangles, t, ov);
+        let bc = cross(b, c);
+        let w = dot(a, bc);
+        let s = scale(add(add(a, b), c), w);
+        let g0 = lanes3(div(bc, six));
+        let g1 = lanes3(div(cross(c, a), six));
+        let g2 = lanes3(div(cross(a, b), six));
+        let (w, s) = (lanes(w), lanes3(s));
+        for l in 0..4 {
+            *v6 += w[l];
+            *first += Vec3::new(s[0][l], s[1][l], s[2][l]);
+            let tri = triangles[t + l];
+            gradient[tri[0]] += Vec3::new(g0[0][l], g0[1][l], g0[2][l]);
+            gradient[tri[1]] += Vec3::new(g1[0][l], g1[1][l], g1[2][l]);
+            gradient[tri[2]] += Vec3::new(g2[0][l], g2[1][l], g2[2][l]);
+        }
+    }
+    whole(triangles)
+}
+
+/// The sums of the correction's cubic 6V(α) = c0 + c1 α + c2 α² + c3 α³
+/// (`volume::correct`) over the first [`whole`] triangles, continued from `c`; returns the
+/// count handled. Corners relative to `o`, gradients relative to `go`; `gradient` must have
+/// one entry per node.
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[target_feature(enable = "avx2")]
+pub(crate) unsafe fn cubic(
+    positions: &[Vec3],
+    gradient: &[Vec3],
+    triangles: &[[usize; 3]],
+    o: Vec3,
+    go: Vec3,
+    c: &mut [f64; 4],
+) -> usize {
+    let (ov, gov) = (splat(o), splat(go));
+    let n = positions.len().min(gradient.len());
+    for t in (0..whole(triangles)).step_by(4) {
+        let off = [
+            corner_offsets(triangles, t, 0, n),
+            corner_offsets(triangles, t, 1, n),
+            corner_offsets(triangles, t, 2, n),
+        ];
+        let (a, b, cc) = (
+            gather(positions, off[0], ov),
+            gather(positions, off[1], ov),
+            gather(positions, off[2], ov),
+        );
+        let (ga, gb, gc) = (
+            gather(gradient, off[0], gov),
+            gather(gradient, off[1], gov),
+            gather(gradient, off[2], gov),
+        );
+        let bc = cross(b, cc);
+        let t0 = dot(a, bc);
+        let t1 = _mm256_add_pd(
+            _mm256_add_pd(dot(ga, bc), dot(a, cross(gb, cc))),
+            dot(a, cross(b, gc)),
+        );
+        let gbgc = cross(gb, gc);
+        let t2 = _mm256_add_pd(
+            _mm256_add_pd(dot(a, gbgc), dot(ga, cross(b, gc))),
+            dot(ga, cross(gb, cc)),
+        );
+        let t3 = dot(ga, gbgc);
+        let terms = [lanes(t0), lanes(t1), lanes(t2), lanes(t3)];
+        for l in 0..4 {
+            for (ck, tk) in c.iter_mut().zip(&terms) {
+                *ck += tk[l];
+            }
+        }
+    }
+    whole(triangles)
+}
