@@ -205,6 +205,20 @@ pub fn bending_forces_over(
     kb: f64,
     hinges: impl Iterator<Item = usize> + Clone,
 ) -> Result<f64, MembraneError> {
+    bending_forces_lanes(forces, positions, reference, kb, hinges, true)
+}
+
+/// [`bending_forces_over`]; with `lanes`, four hinges at a time in AVX2 where the CPU has it
+/// (the same forces and energy bit for bit, see `tri4`; test
+/// `lane_forces_are_the_scalar_ones` in `membrane.rs`).
+pub(crate) fn bending_forces_lanes(
+    forces: &mut [Vec3],
+    positions: &[Vec3],
+    reference: &BendingReference,
+    kb: f64,
+    hinges: impl Iterator<Item = usize> + Clone,
+    lanes: bool,
+) -> Result<f64, MembraneError> {
     reference.check("positions", positions.len())?;
     reference.check("forces", forces.len())?;
     let n = reference.hinges.len();
@@ -219,13 +233,55 @@ pub fn bending_forces_over(
         return Ok(0.0);
     }
     let mut energy = 0.0;
+    let mut hinges = hinges;
+    #[cfg(target_arch = "x86_64")]
+    if lanes && crate::tri4::available() {
+        loop {
+            let (batch, got) = crate::next4(&mut hinges);
+            if got < 4 {
+                for &k in &batch[..got] {
+                    energy += hinge_forces(forces, positions, reference, kb, k);
+                }
+                return Ok(kb * energy);
+            }
+            // SAFETY: the CPU has AVX2 (checked above).
+            let e = unsafe {
+                crate::tri4::bending4(
+                    forces,
+                    positions,
+                    batch.map(|k| reference.hinges[k]),
+                    batch.map(|k| reference.rest[k]),
+                    kb,
+                )
+            };
+            for v in e {
+                energy += v;
+            }
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = lanes;
     for k in hinges {
+        energy += hinge_forces(forces, positions, reference, kb, k);
+    }
+    Ok(kb * energy)
+}
+
+/// Adds the forces of hinge `k` to `forces` and returns its energy term 1 − cos(θ − θ0).
+#[inline(always)]
+fn hinge_forces(
+    forces: &mut [Vec3],
+    positions: &[Vec3],
+    reference: &BendingReference,
+    kb: f64,
+    k: usize,
+) -> f64 {
+    {
         let (h, [c0, s0]) = (reference.hinges[k], reference.rest[k]);
         let (cos, sin, e, n0, n1, nn0, nn1) = hinge_geometry(positions, h);
         // cos(θ−θ0) and sin(θ−θ0) without trigonometric calls.
         let cd = cos * c0 + sin * s0;
         let sd = sin * c0 - cos * s0;
-        energy += 1.0 - cd;
         let inv_e2 = 1.0 / e.norm2();
         let le = (e.norm2()).sqrt();
         let gc = n0 * (-le / nn0);
@@ -240,8 +296,8 @@ pub fn bending_forces_over(
         forces[h[1]] += gb * k;
         forces[h[2]] += gc * k;
         forces[h[3]] += gd * k;
+        1.0 - cd
     }
-    Ok(kb * energy)
 }
 
 /// Bending energy only, E_b = k_b Σ[1 − cos(θ − θ0)].

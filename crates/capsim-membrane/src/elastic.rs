@@ -263,6 +263,20 @@ pub fn elastic_forces_over(
     params: &ElasticParams,
     elements: impl Iterator<Item = usize> + Clone,
 ) -> Result<f64, MembraneError> {
+    elastic_forces_lanes(forces, positions, reference, params, elements, true)
+}
+
+/// [`elastic_forces_over`]; with `lanes`, four elements at a time in AVX2 where the CPU has
+/// it (the same forces and energy bit for bit, see `tri4`; test
+/// `lane_forces_are_the_scalar_ones` in `membrane.rs`).
+pub(crate) fn elastic_forces_lanes(
+    forces: &mut [Vec3],
+    positions: &[Vec3],
+    reference: &ElasticReference,
+    params: &ElasticParams,
+    elements: impl Iterator<Item = usize> + Clone,
+    lanes: bool,
+) -> Result<f64, MembraneError> {
     reference.check("positions", positions.len())?;
     reference.check("forces", forces.len())?;
     let n = reference.triangles.len();
@@ -274,25 +288,66 @@ pub fn elastic_forces_over(
         });
     }
     let gs = params.gs;
-    let mut energy = 0.0;
     // The law is matched once, outside the loop, so that each loop is monomorphised.
-    match params.law {
+    let energy = match params.law {
         Law::NeoHookean => {
             let w = |i1: f64, i2: f64| Law::NeoHookean.evaluate(gs, i1, i2);
-            for t in elements {
-                let (tri, el) = (reference.triangles[t], &reference.elements[t]);
-                energy += element_kernel(forces, positions, tri, el, &w);
-            }
+            element_loop(forces, positions, reference, elements, &w, params, lanes)
         }
         Law::Skalak { c } => {
             let w = |i1: f64, i2: f64| Law::Skalak { c }.evaluate(gs, i1, i2);
-            for t in elements {
-                let (tri, el) = (reference.triangles[t], &reference.elements[t]);
-                energy += element_kernel(forces, positions, tri, el, &w);
+            element_loop(forces, positions, reference, elements, &w, params, lanes)
+        }
+    };
+    Ok(energy)
+}
+
+/// The element loop of [`elastic_forces_lanes`] with the law's `w`: batches of four
+/// elements in AVX2 lanes (with `lanes` and AVX2), then the rest one by one.
+fn element_loop<W: Fn(f64, f64) -> (f64, f64, f64)>(
+    forces: &mut [Vec3],
+    positions: &[Vec3],
+    reference: &ElasticReference,
+    mut elements: impl Iterator<Item = usize>,
+    w: &W,
+    params: &ElasticParams,
+    lanes: bool,
+) -> f64 {
+    let mut energy = 0.0;
+    #[cfg(target_arch = "x86_64")]
+    if lanes && crate::tri4::available() {
+        loop {
+            let (batch, got) = crate::next4(&mut elements);
+            if got < 4 {
+                for &t in &batch[..got] {
+                    let (tri, el) = (reference.triangles[t], &reference.elements[t]);
+                    energy += element_kernel(forces, positions, tri, el, w);
+                }
+                return energy;
+            }
+            // SAFETY: the CPU has AVX2 (checked above).
+            let e = unsafe {
+                crate::tri4::elastic4(
+                    forces,
+                    positions,
+                    batch.map(|t| reference.triangles[t]),
+                    batch.map(|t| &reference.elements[t]),
+                    params.law,
+                    params.gs,
+                )
+            };
+            for v in e {
+                energy += v;
             }
         }
     }
-    Ok(energy)
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (lanes, params);
+    for t in elements {
+        let (tri, el) = (reference.triangles[t], &reference.elements[t]);
+        energy += element_kernel(forces, positions, tri, el, w);
+    }
+    energy
 }
 
 /// Elastic energy only, E = Σ_t A0_t w(I1_t, I2_t) (for finite-difference checks and diagnostics).

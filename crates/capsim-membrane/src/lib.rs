@@ -34,6 +34,24 @@ macro_rules! tri4_lanes {
     }};
 }
 
+/// Up to four items of `it`: the items and their count (fewer than four only at its end).
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+#[inline]
+pub(crate) fn next4(it: &mut impl Iterator<Item = usize>) -> ([usize; 4], usize) {
+    let mut batch = [0; 4];
+    let mut got = 0;
+    while got < 4 {
+        match it.next() {
+            Some(v) => {
+                batch[got] = v;
+                got += 1;
+            }
+            None => break,
+        }
+    }
+    (batch, got)
+}
+
 pub mod bench;
 pub mod bending;
 pub mod diagnostics;

@@ -5,9 +5,9 @@
 //! one per mesh node); forces are written into a caller-owned buffer; scratch for the volume
 //! correction lives in a [`Workspace`]. Nothing here allocates per call.
 
-use crate::bending::{bending_energy, bending_forces_over, BendingParams, BendingReference};
+use crate::bending::{bending_energy, bending_forces_lanes, BendingParams, BendingReference};
 use crate::diagnostics::EquivalentEllipsoid;
-use crate::elastic::{elastic_energy, elastic_forces_over, ElasticParams, ElasticReference};
+use crate::elastic::{elastic_energy, elastic_forces_lanes, ElasticParams, ElasticReference};
 use crate::error::MembraneError;
 use crate::geometry::{area, centroid, moments, Moments};
 use crate::mesh::Mesh;
@@ -156,6 +156,7 @@ impl Membrane {
             positions,
             0..self.mesh.triangles.len(),
             0..self.bending.hinges.len(),
+            true,
         )
     }
 
@@ -191,29 +192,35 @@ impl Membrane {
             positions,
             subset.triangles.iter().map(|&t| t as usize),
             subset.hinges.iter().map(|&h| h as usize),
+            true,
         )
     }
 
     /// The forces of the triangles `tris` and hinges `hinges` (increasing indices), zeroed
-    /// first: elastic, bending, then the volume penalty (with the whole mesh's volume).
+    /// first: elastic, bending, then the volume penalty (with the whole mesh's volume). With
+    /// `lanes`, the elements and hinges go four at a time in AVX2 where the CPU has it (the
+    /// same values bit for bit, see `tri4`).
     fn forces_over(
         &self,
         forces: &mut [Vec3],
         positions: &[Vec3],
         tris: impl Iterator<Item = usize> + Clone,
         hinges: impl Iterator<Item = usize> + Clone,
+        lanes: bool,
     ) -> Result<Energies, MembraneError> {
         self.mesh.check_len("positions", positions.len())?;
         self.mesh.check_len("forces", forces.len())?;
         forces.iter_mut().for_each(|f| *f = Vec3::ZERO);
-        let elastic = elastic_forces_over(
+        let elastic = elastic_forces_lanes(
             forces,
             positions,
             &self.elastic,
             &self.params.elastic,
             tris.clone(),
+            lanes,
         )?;
-        let bending = bending_forces_over(forces, positions, &self.bending, self.kb, hinges)?;
+        let bending =
+            bending_forces_lanes(forces, positions, &self.bending, self.kb, hinges, lanes)?;
         let volume = volume_penalty_forces_over(
             forces,
             positions,
@@ -320,6 +327,40 @@ mod tests {
             },
             bending: BendingParams::from_kc(kc),
             volume_penalty: 0.0,
+        }
+    }
+
+    /// The AVX2 lanes of `tri4` give the scalar element and hinge loops bit for bit: forces
+    /// and energies, for both laws, with bending, on the whole mesh and on element subsets
+    /// of every remainder mod 4 (which the scalar tail finishes).
+    #[test]
+    fn lane_forces_are_the_scalar_ones() {
+        let bits = |v: &Vec3| [v.x.to_bits(), v.y.to_bits(), v.z.to_bits()];
+        for law in [Law::NeoHookean, Law::Skalak { c: 10.0 }] {
+            let mut p = params(0.05);
+            p.elastic.law = law;
+            let m = Membrane::icosphere(3, 6.0, p).unwrap();
+            assert!(m.kb > 0.0);
+            let mut x = m.initial_positions(Vec3::new(3.0, -2.0, 40.0));
+            crate::rng::perturb(&mut x, 0.15, 9);
+            let nt = m.mesh.triangles.len();
+            let nh = m.bending.hinges.len();
+            for cut in 0..4 {
+                let (tris, hinges) = (0..nt - cut, 0..nh - (3 - cut));
+                let mut f1 = vec![Vec3::ZERO; m.n_nodes()];
+                let mut f2 = vec![Vec3::ZERO; m.n_nodes()];
+                let e1 = m
+                    .forces_over(&mut f1, &x, tris.clone(), hinges.clone(), true)
+                    .unwrap();
+                let e2 = m.forces_over(&mut f2, &x, tris, hinges, false).unwrap();
+                assert_eq!(e1.elastic.to_bits(), e2.elastic.to_bits(), "{law:?} {cut}");
+                assert_eq!(e1.bending.to_bits(), e2.bending.to_bits(), "{law:?} {cut}");
+                assert!(f1.iter().zip(&f2).all(|(a, b)| bits(a) == bits(b)));
+                assert!(
+                    f1.iter().any(|f| f.norm() > 1e-6),
+                    "forces are not all zero"
+                );
+            }
         }
     }
 

@@ -1,5 +1,5 @@
-//! The triangle sums of the volume correction and the centroid, four triangles at a time in
-//! AVX2 lanes (session 15).
+//! The triangle sums of the volume correction and the centroid, and the forces of the
+//! elastic elements and bending hinges, four at a time in AVX2 lanes (session 15).
 //!
 //! Closures are avoided in the lane code: a closure is not compiled with its enclosing
 //! function's target features, so the intrinsics called in it would not be inlined.
@@ -130,18 +130,22 @@ unsafe fn corner_offsets(triangles: &[[usize; 3]], t: usize, c: usize, n: usize)
     _mm256_add_epi64(v, _mm256_slli_epi64::<1>(v))
 }
 
-/// The vectors `nodes[index] − o` of four nodes (offsets from [`corner_offsets`]).
+/// The vectors `nodes[index]` of four nodes (offsets from [`corner_offsets`] or
+/// [`node_offsets`], whose indices are checked).
+#[inline(always)]
+unsafe fn load(nodes: &[Vec3], offsets: __m256i) -> V3 {
+    let p = nodes.as_ptr() as *const f64;
+    V3 {
+        x: _mm256_i64gather_pd::<8>(p, offsets),
+        y: _mm256_i64gather_pd::<8>(p.add(1), offsets),
+        z: _mm256_i64gather_pd::<8>(p.add(2), offsets),
+    }
+}
+
+/// The vectors `nodes[index] − o` of four nodes.
 #[inline(always)]
 unsafe fn gather(nodes: &[Vec3], offsets: __m256i, o: V3) -> V3 {
-    let p = nodes.as_ptr() as *const f64;
-    sub(
-        V3 {
-            x: _mm256_i64gather_pd::<8>(p, offsets),
-            y: _mm256_i64gather_pd::<8>(p.add(1), offsets),
-            z: _mm256_i64gather_pd::<8>(p.add(2), offsets),
-        },
-        o,
-    )
+    sub(load(nodes, offsets), o)
 }
 
 /// The three corners of triangles `t .. t + 4` relative to `o` (`geometry::corners`).
@@ -309,4 +313,203 @@ pub(crate) unsafe fn cubic(
         }
     }
     whole(triangles)
+}
+
+/// `-a` per lane ([`Vec3`]'s `Neg`: the sign flipped, as `0 − x` would not do for +0).
+#[inline(always)]
+unsafe fn neg(a: V3) -> V3 {
+    let m = _mm256_set1_pd(-0.0);
+    V3 {
+        x: _mm256_xor_pd(a.x, m),
+        y: _mm256_xor_pd(a.y, m),
+        z: _mm256_xor_pd(a.z, m),
+    }
+}
+
+/// One f64 of each of four lanes.
+#[inline(always)]
+unsafe fn set4(v: [f64; 4]) -> __m256d {
+    _mm256_set_pd(v[3], v[2], v[1], v[0])
+}
+
+/// Offsets (node index × 3) of four node indices, each checked against `n`.
+#[inline(always)]
+unsafe fn node_offsets(i: [usize; 4], n: usize) -> __m256i {
+    for &k in &i {
+        assert!(k < n, "node index {k} out of range for {n} nodes");
+    }
+    let v = _mm256_set_epi64x(i[3] as i64, i[2] as i64, i[1] as i64, i[0] as i64);
+    _mm256_add_epi64(v, _mm256_slli_epi64::<1>(v))
+}
+
+/// The forces of four elements of `elastic::element_kernel`, added to `forces` element by
+/// element in the given order (node 1 += f1, node 2 += f2, node 0 −= f1 + f2, as the scalar
+/// kernel does); returns their energies A0·w. `refs` are the elements' reference data,
+/// `law` the strain-energy law and `gs` its modulus.
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[target_feature(enable = "avx2")]
+pub(crate) unsafe fn elastic4(
+    forces: &mut [Vec3],
+    positions: &[Vec3],
+    tris: [[usize; 3]; 4],
+    refs: [&crate::elastic::ElementReference; 4],
+    law: crate::elastic::Law,
+    gs: f64,
+) -> [f64; 4] {
+    let n = positions.len();
+    let corner = |c: usize| [tris[0][c], tris[1][c], tris[2][c], tris[3][c]];
+    let x0 = load(positions, node_offsets(corner(0), n));
+    let u1 = sub(load(positions, node_offsets(corner(1), n)), x0);
+    let u2 = sub(load(positions, node_offsets(corner(2), n)), x0);
+    let [r0, r1, r2, r3] = refs;
+    let gi0 = set4([r0.ginv[0], r1.ginv[0], r2.ginv[0], r3.ginv[0]]);
+    let gi1 = set4([r0.ginv[1], r1.ginv[1], r2.ginv[1], r3.ginv[1]]);
+    let gi2 = set4([r0.ginv[2], r1.ginv[2], r2.ginv[2], r3.ginv[2]]);
+    let idg = set4([r0.inv_det_g, r1.inv_det_g, r2.inv_det_g, r3.inv_det_g]);
+    let a = set4([r0.area0, r1.area0, r2.area0, r3.area0]);
+    let (g11, g22, g12) = (dot(u1, u1), dot(u2, u2), dot(u1, u2));
+    let two = _mm256_set1_pd(2.0);
+    let one = _mm256_set1_pd(1.0);
+    // i1 = G^11 g11 + G^22 g22 + 2 G^12 g12 − 2;  i2 = (g11 g22 − g12²)/det G − 1.
+    let i1 = _mm256_sub_pd(
+        _mm256_add_pd(
+            _mm256_add_pd(_mm256_mul_pd(gi0, g11), _mm256_mul_pd(gi1, g22)),
+            _mm256_mul_pd(_mm256_mul_pd(two, gi2), g12),
+        ),
+        two,
+    );
+    let i2 = _mm256_sub_pd(
+        _mm256_mul_pd(
+            _mm256_sub_pd(_mm256_mul_pd(g11, g22), _mm256_mul_pd(g12, g12)),
+            idg,
+        ),
+        one,
+    );
+    let half_gs = _mm256_set1_pd(0.5 * gs);
+    // `Law::evaluate`, term by term.
+    let (wv, w1, w2) = match law {
+        crate::elastic::Law::NeoHookean => {
+            let inv = _mm256_div_pd(one, _mm256_add_pd(i2, one));
+            (
+                _mm256_mul_pd(half_gs, _mm256_add_pd(_mm256_sub_pd(i1, one), inv)),
+                half_gs,
+                _mm256_mul_pd(_mm256_mul_pd(_mm256_set1_pd(-0.5 * gs), inv), inv),
+            )
+        }
+        crate::elastic::Law::Skalak { c } => {
+            let c = _mm256_set1_pd(c);
+            let quad = _mm256_add_pd(
+                _mm256_sub_pd(
+                    _mm256_add_pd(_mm256_mul_pd(i1, i1), _mm256_mul_pd(two, i1)),
+                    _mm256_mul_pd(two, i2),
+                ),
+                _mm256_mul_pd(_mm256_mul_pd(c, i2), i2),
+            );
+            (
+                _mm256_mul_pd(_mm256_set1_pd(0.25 * gs), quad),
+                _mm256_mul_pd(half_gs, _mm256_add_pd(i1, one)),
+                _mm256_mul_pd(half_gs, _mm256_sub_pd(_mm256_mul_pd(c, i2), one)),
+            )
+        }
+    };
+    let p11 = _mm256_mul_pd(
+        a,
+        _mm256_add_pd(
+            _mm256_mul_pd(w1, gi0),
+            _mm256_mul_pd(_mm256_mul_pd(w2, g22), idg),
+        ),
+    );
+    let p22 = _mm256_mul_pd(
+        a,
+        _mm256_add_pd(
+            _mm256_mul_pd(w1, gi1),
+            _mm256_mul_pd(_mm256_mul_pd(w2, g11), idg),
+        ),
+    );
+    let p12 = _mm256_mul_pd(
+        _mm256_mul_pd(two, a),
+        _mm256_sub_pd(
+            _mm256_mul_pd(w1, gi2),
+            _mm256_mul_pd(_mm256_mul_pd(w2, g12), idg),
+        ),
+    );
+    let f1 = neg(add(scale(u1, _mm256_mul_pd(two, p11)), scale(u2, p12)));
+    let f2 = neg(add(scale(u2, _mm256_mul_pd(two, p22)), scale(u1, p12)));
+    let f12 = lanes3(add(f1, f2));
+    let (f1, f2) = (lanes3(f1), lanes3(f2));
+    for l in 0..4 {
+        let t = tris[l];
+        forces[t[1]] += Vec3::new(f1[0][l], f1[1][l], f1[2][l]);
+        forces[t[2]] += Vec3::new(f2[0][l], f2[1][l], f2[2][l]);
+        forces[t[0]] -= Vec3::new(f12[0][l], f12[1][l], f12[2][l]);
+    }
+    lanes(_mm256_mul_pd(a, wv))
+}
+
+/// The forces of four hinges of `bending::bending_forces_over` (rest angles `rest`,
+/// `[cos θ0, sin θ0]`), added to `forces` hinge by hinge in the given order (nodes a, b, c,
+/// d); returns the energy terms 1 − cos(θ − θ0).
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[target_feature(enable = "avx2")]
+pub(crate) unsafe fn bending4(
+    forces: &mut [Vec3],
+    positions: &[Vec3],
+    hinges: [[usize; 4]; 4],
+    rest: [[f64; 2]; 4],
+    kb: f64,
+) -> [f64; 4] {
+    let n = positions.len();
+    let node = |c: usize| [hinges[0][c], hinges[1][c], hinges[2][c], hinges[3][c]];
+    let a = load(positions, node_offsets(node(0), n));
+    let b = load(positions, node_offsets(node(1), n));
+    let c = load(positions, node_offsets(node(2), n));
+    let d = load(positions, node_offsets(node(3), n));
+    let one = _mm256_set1_pd(1.0);
+    // `bending::hinge_geometry`.
+    let e = sub(b, a);
+    let ca = sub(c, a);
+    let da = sub(d, a);
+    let n0 = cross(e, ca);
+    let n1 = cross(da, e);
+    let nn0 = dot(n0, n0);
+    let nn1 = dot(n1, n1);
+    let e2 = dot(e, e);
+    let le = _mm256_sqrt_pd(e2);
+    let inv = _mm256_div_pd(one, _mm256_sqrt_pd(_mm256_mul_pd(nn0, nn1)));
+    let cos = _mm256_mul_pd(dot(n0, n1), inv);
+    let sin = _mm256_div_pd(_mm256_mul_pd(dot(cross(n0, n1), e), inv), le);
+    // The gradient of `bending_forces_over`.
+    let c0 = set4([rest[0][0], rest[1][0], rest[2][0], rest[3][0]]);
+    let s0 = set4([rest[0][1], rest[1][1], rest[2][1], rest[3][1]]);
+    let cd = _mm256_add_pd(_mm256_mul_pd(cos, c0), _mm256_mul_pd(sin, s0));
+    let sd = _mm256_sub_pd(_mm256_mul_pd(sin, c0), _mm256_mul_pd(cos, s0));
+    let inv_e2 = _mm256_div_pd(one, e2);
+    let mle = _mm256_xor_pd(le, _mm256_set1_pd(-0.0));
+    let gc = scale(n0, _mm256_div_pd(mle, nn0));
+    let gd = scale(n1, _mm256_div_pd(mle, nn1));
+    let sc = _mm256_mul_pd(dot(ca, e), inv_e2);
+    let sdd = _mm256_mul_pd(dot(da, e), inv_e2);
+    let neg_m = _mm256_set1_pd(-0.0);
+    let ga = sub(
+        scale(gc, _mm256_xor_pd(_mm256_sub_pd(one, sc), neg_m)),
+        scale(gd, _mm256_sub_pd(one, sdd)),
+    );
+    let gb = sub(scale(gc, _mm256_xor_pd(sc, neg_m)), scale(gd, sdd));
+    let k = _mm256_mul_pd(_mm256_set1_pd(-kb), sd);
+    let parts = [
+        lanes3(scale(ga, k)),
+        lanes3(scale(gb, k)),
+        lanes3(scale(gc, k)),
+        lanes3(scale(gd, k)),
+    ];
+    for l in 0..4 {
+        for (node, part) in hinges[l].iter().zip(&parts) {
+            forces[*node] += Vec3::new(part[0][l], part[1][l], part[2][l]);
+        }
+    }
+    lanes(_mm256_sub_pd(one, cd))
 }
