@@ -58,12 +58,31 @@ pub fn support_range(
     positions: &[Vec3],
     axis: usize,
 ) -> Option<(usize, usize)> {
-    let (mut lo, mut hi) = (i64::MAX, i64::MIN);
-    for &p in positions {
-        let c = first(kernel, p)[axis];
-        lo = lo.min(c);
-        hi = hi.max(c);
+    // The first support index ⌊c − h⌋ + 1 is non-decreasing in c (the rounded difference and
+    // the floor both are), so its extremes are those of the extreme coordinates: one
+    // comparison per marker instead of a floor (session 15: 0.36 M instructions per step at
+    // d0 = 32 before). Non-finite coordinates take the marker-by-marker loop, whose
+    // saturated and NaN floors are part of the range.
+    let (mut cmin, mut cmax, mut finite) = (f64::INFINITY, f64::NEG_INFINITY, true);
+    for p in positions {
+        let c = p[axis];
+        finite &= c.is_finite();
+        cmin = cmin.min(c);
+        cmax = cmax.max(c);
     }
+    let (lo, hi) = if finite {
+        let at = |c: f64| first(kernel, Vec3::new(c, c, c))[axis];
+        if positions.is_empty() {
+            (i64::MAX, i64::MIN)
+        } else {
+            (at(cmin), at(cmax))
+        }
+    } else {
+        positions
+            .iter()
+            .map(|&p| first(kernel, p)[axis])
+            .fold((i64::MAX, i64::MIN), |(lo, hi), c| (lo.min(c), hi.max(c)))
+    };
     let n = [geom.nx, geom.ny, geom.nz][axis] as i64;
     let count = hi.checked_sub(lo)? + kernel.support() as i64;
     (count < n).then(|| (lo.rem_euclid(n) as usize, count as usize))
@@ -232,6 +251,59 @@ impl Frame {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `support_range` from the extreme coordinates is the marker-by-marker range: markers
+    /// on and beside the kernel's half-integer edges, negative and wrapped coordinates, every
+    /// kernel and axis, and non-finite coordinates (the per-marker loop's saturated floors).
+    #[test]
+    fn support_range_from_extremes_is_the_marker_loop() {
+        let geom = Geometry::tube(9.0, [0.0; 2], 40).unwrap();
+        let by_marker = |kernel: Kernel, positions: &[Vec3], axis: usize| {
+            let (mut lo, mut hi) = (i64::MAX, i64::MIN);
+            for &p in positions {
+                lo = lo.min(first(kernel, p)[axis]);
+                hi = hi.max(first(kernel, p)[axis]);
+            }
+            let n = [geom.nx, geom.ny, geom.nz][axis] as i64;
+            let count = hi.checked_sub(lo)? + kernel.support() as i64;
+            (count < n).then(|| (lo.rem_euclid(n) as usize, count as usize))
+        };
+        let mut seed = 12345_u64;
+        let mut rand = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut checked = 0;
+        for kernel in [Kernel::Peskin4, Kernel::Roma3, Kernel::Hat2] {
+            for case in 0..40 {
+                let mut pts: Vec<Vec3> = (0..1 + case % 7)
+                    .map(|_| {
+                        let mut c = |scale: f64| (rand() - 0.3) * scale;
+                        Vec3::new(c(20.0), c(20.0), c(70.0))
+                    })
+                    .collect();
+                if case % 5 == 0 {
+                    // On the edges: c − h an integer, and just below.
+                    let h = kernel.half_width();
+                    pts.push(Vec3::new(4.0 + h, 3.0 + h, -2.0 + h));
+                    pts.push(Vec3::new(f64::from_bits((4.0 + h).to_bits() - 1), 3.0, 1.0));
+                }
+                if case == 7 {
+                    pts.push(Vec3::new(f64::NAN, f64::INFINITY, 3.0));
+                }
+                for axis in 0..3 {
+                    assert_eq!(
+                        support_range(kernel, &geom, &pts, axis),
+                        by_marker(kernel, &pts, axis),
+                        "{kernel:?} case {case} axis {axis}"
+                    );
+                    checked += 1;
+                }
+            }
+        }
+        assert_eq!(support_range(Kernel::Peskin4, &geom, &[], 2), None);
+        assert_eq!(checked, 360);
+    }
 
     /// The fast path of `Frame::support` gives the general loop's result for every first
     /// index around the box and the lattice (inside, across the box's edges and origin,

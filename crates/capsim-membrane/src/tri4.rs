@@ -21,10 +21,15 @@
 use crate::vec3::Vec3;
 use std::arch::x86_64::*;
 
-/// Whether the CPU has AVX2 (the standard library caches the detection).
+/// Whether the lanes are used: the CPU has AVX2, and `CAPSIM_MEMBRANE_LANES=off` (a switch
+/// for comparisons, read once) does not turn them off.
 #[inline]
 pub(crate) fn available() -> bool {
-    std::arch::is_x86_feature_detected!("avx2")
+    static USE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *USE.get_or_init(|| {
+        std::arch::is_x86_feature_detected!("avx2")
+            && std::env::var("CAPSIM_MEMBRANE_LANES").as_deref() != Ok("off")
+    })
 }
 
 /// Four 3-vectors, one per lane.
