@@ -177,7 +177,7 @@ impl Frame {
     /// ([`Frame::support_general`]), with the same result (test
     /// `support_fast_path_is_the_general_loop`). Session 13: it is computed three times per
     /// marker and step (marking, interpolation, spreading).
-    #[inline]
+    #[inline(always)]
     pub fn support(
         &self,
         geom: &Geometry,
@@ -270,7 +270,9 @@ mod tests {
         };
         let mut seed = 12345_u64;
         let mut rand = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             (seed >> 11) as f64 / (1u64 << 53) as f64
         };
         let mut checked = 0;

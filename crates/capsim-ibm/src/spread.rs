@@ -297,33 +297,27 @@ pub fn spread<T: Real>(
     let sized = typed::<T>(&mut sb.buf_f32, &mut sb.buf_f64).len() == tasks * 3 * ex * ey;
     // Pass 1 (parallel over markers): stencil and box coordinates of the support, fluid
     // weight W and F/W; `None` for W if the support is not in the box.
-    let plan = |sb: &SpreadBox, pl: &mut SpreadPlan, force: Vec3, p: Vec3| {
-        // Field by field into the plan (a whole new plan was a 300-byte copy per marker).
-        pl.st = Weights::new(params.kernel, p);
-        pl.g = [0.0; 3];
-        pl.wsum = 0.0;
-        pl.inside = false;
-        if let Some(l) = sb.frame.support(geom, pl.st.first, pl.st.width) {
-            let (wsum, all_fluid) = sb.fluid_weight(&pl.st, &l);
-            let scale = if wsum > 0.0 { 1.0 / wsum } else { 0.0 };
-            pl.wsum = wsum;
-            pl.g = [force.x * scale, force.y * scale, force.z * scale];
-            pl.all_fluid = all_fluid;
-            pl.l = l;
-            pl.inside = true;
-        }
-    };
+    let avx2 = crate::cache::has_avx2();
     let run_plans = |sb: &SpreadBox, plans: &mut [SpreadPlan]| {
+        let chunk = |(pl, (f, p)): (&mut [SpreadPlan], (&[Vec3], &[Vec3]))| {
+            if avx2 {
+                // SAFETY: the CPU has AVX2 (checked at run time).
+                unsafe { plan_markers_avx2(sb, pl, f, p, geom, params.kernel) }
+            } else {
+                plan_markers(sb, pl, f, p, geom, params.kernel)
+            }
+        };
         if pool {
             plans
-                .par_iter_mut()
-                .zip(forces.par_iter().zip(positions.par_iter()))
-                .for_each(|(pl, (&f, &p))| plan(sb, pl, f, p));
+                .par_chunks_mut(PLAN_CHUNK)
+                .zip(
+                    forces
+                        .par_chunks(PLAN_CHUNK)
+                        .zip(positions.par_chunks(PLAN_CHUNK)),
+                )
+                .for_each(chunk);
         } else {
-            plans
-                .iter_mut()
-                .zip(forces.iter().zip(positions.iter()))
-                .for_each(|(pl, (&f, &p))| plan(sb, pl, f, p));
+            chunk((plans, (forces, positions)));
         }
     };
     if sb.frame.is_empty() || !sized {
@@ -408,7 +402,6 @@ pub fn spread<T: Real>(
     let per_task = ctx.per_task;
     let buf = typed::<T>(&mut sb.buf_f32, &mut sb.buf_f64);
     let spans = &mut sb.spans;
-    let avx2 = crate::cache::has_avx2();
     let task = |(t, (buf, spans)): TaskSlices<'_, T>| {
         if avx2 {
             // SAFETY: the CPU has AVX2 (checked at run time).
@@ -430,6 +423,56 @@ pub fn spread<T: Real>(
     }
     scratch.spread_plans = plans;
     Ok(report)
+}
+
+/// Markers per parallel task of the spreading's first pass.
+const PLAN_CHUNK: usize = 64;
+
+/// Pass 1 of [`spread`] for markers `positions` with `forces`, into `plans`: the weights and
+/// box coordinates of each support, its fluid weight W and F/W (`inside` false for a
+/// support outside the box). Field by field into the plan (a whole new plan was a 300-byte
+/// copy per marker). `inline(always)`: compiled into [`plan_markers_avx2`] with AVX2, where
+/// the 4-lane weight arithmetic is single instructions (the same IEEE operations).
+#[inline(always)]
+fn plan_markers(
+    sb: &SpreadBox,
+    plans: &mut [SpreadPlan],
+    forces: &[Vec3],
+    positions: &[Vec3],
+    geom: &Geometry,
+    kernel: crate::Kernel,
+) {
+    for (pl, (&force, &p)) in plans.iter_mut().zip(forces.iter().zip(positions)) {
+        pl.st = Weights::new(kernel, p);
+        pl.g = [0.0; 3];
+        pl.wsum = 0.0;
+        pl.inside = false;
+        if let Some(l) = sb.frame.support(geom, pl.st.first, pl.st.width) {
+            let (wsum, all_fluid) = sb.fluid_weight(&pl.st, &l);
+            let scale = if wsum > 0.0 { 1.0 / wsum } else { 0.0 };
+            pl.wsum = wsum;
+            pl.g = [force.x * scale, force.y * scale, force.z * scale];
+            pl.all_fluid = all_fluid;
+            pl.l = l;
+            pl.inside = true;
+        }
+    }
+}
+
+/// [`plan_markers`] compiled with AVX2.
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx2"))]
+unsafe fn plan_markers_avx2(
+    sb: &SpreadBox,
+    plans: &mut [SpreadPlan],
+    forces: &[Vec3],
+    positions: &[Vec3],
+    geom: &Geometry,
+    kernel: crate::Kernel,
+) {
+    plan_markers(sb, plans, forces, positions, geom, kernel)
 }
 
 /// The plane tasks of one spread (pass 2 of [`spread`]): what every task reads, and the

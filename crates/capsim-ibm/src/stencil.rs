@@ -165,7 +165,7 @@ impl Default for Weights {
 impl Weights {
     /// The first node (⌊x − h⌋ + 1 per axis, h the kernel's half-width) and the weights of
     /// the support of a marker at `p`.
-    #[inline]
+    #[inline(always)]
     pub fn new(kernel: Kernel, p: Vec3) -> Weights {
         let mut s = Weights {
             width: kernel.support(),
