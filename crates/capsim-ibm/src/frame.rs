@@ -30,11 +30,13 @@ pub(crate) fn axes(geom: &Geometry) -> ([usize; 3], [bool; 3]) {
     ([geom.nx, geom.ny, geom.nz], [false, y_periodic, true])
 }
 
-/// First support index per axis of a marker at `p` (as [`Kernel::weights`]).
+/// First support index per axis of a marker at `p` (as [`Kernel::weights`]). The `+ 1`
+/// saturates, so an infinite coordinate (a blow-up, refused later by the position checks)
+/// gives `i64::MAX` instead of overflowing.
 #[inline]
 pub(crate) fn first(kernel: Kernel, p: Vec3) -> [i64; 3] {
     let h = kernel.half_width();
-    [p.x, p.y, p.z].map(|c| crate::kernel::floor_i64(c - h) + 1)
+    [p.x, p.y, p.z].map(|c| crate::kernel::floor_i64(c - h).saturating_add(1))
 }
 
 /// The z-planes that the kernel support of `positions` touches: `(first, count)`, the first
