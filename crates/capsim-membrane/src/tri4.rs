@@ -14,9 +14,9 @@
 //! and pass); the additions into the sums stay serial. A remainder of fewer than four
 //! triangles takes the scalar code.
 //!
-//! Node coordinates are gathered with `vgatherqpd` from the `repr(C)` [`Vec3`] array, after
-//! each node index was checked against the array length (an index out of range panics, as
-//! the scalar indexing does).
+//! Node coordinates are loaded from the `repr(C)` [`Vec3`] array one node at a time and
+//! transposed into lanes, after each node index was checked against the array length (an
+//! index out of range panics, as the scalar indexing does).
 
 use crate::vec3::Vec3;
 use std::arch::x86_64::*;
@@ -119,38 +119,52 @@ unsafe fn lanes3(v: V3) -> [[f64; 4]; 3] {
 }
 
 /// The node indices of corner `c` of triangles `t .. t + 4`, checked against `n` (panics as
-/// the scalar indexing would), times 3: offsets of their x in an array of [`Vec3`].
+/// the scalar indexing would).
 #[inline(always)]
-unsafe fn corner_offsets(triangles: &[[usize; 3]], t: usize, c: usize, n: usize) -> __m256i {
-    let i = [
-        triangles[t][c],
-        triangles[t + 1][c],
-        triangles[t + 2][c],
-        triangles[t + 3][c],
-    ];
+fn corner_nodes(triangles: &[[usize; 3]], t: usize, c: usize, n: usize) -> [usize; 4] {
+    checked(
+        [
+            triangles[t][c],
+            triangles[t + 1][c],
+            triangles[t + 2][c],
+            triangles[t + 3][c],
+        ],
+        n,
+    )
+}
+
+/// Four node indices, each checked against `n` (panics as the scalar indexing would).
+#[inline(always)]
+fn checked(i: [usize; 4], n: usize) -> [usize; 4] {
     for &k in &i {
         assert!(k < n, "node index {k} out of range for {n} nodes");
     }
-    let v = _mm256_set_epi64x(i[3] as i64, i[2] as i64, i[1] as i64, i[0] as i64);
-    _mm256_add_epi64(v, _mm256_slli_epi64::<1>(v))
+    i
 }
 
-/// The vectors `nodes[index]` of four nodes (offsets from [`corner_offsets`] or
-/// [`node_offsets`], whose indices are checked).
+/// The vectors `nodes[i]` of four nodes (indices from [`corner_nodes`] or [`checked`]):
+/// one masked 4-lane load per node (x, y, z and a zero; the mask keeps the load inside the
+/// array at its last node), then a 4×4 transpose into x, y and z lanes. Session 15: three
+/// `vgatherqpd` per corner cost more than their instruction count.
 #[inline(always)]
-unsafe fn load(nodes: &[Vec3], offsets: __m256i) -> V3 {
-    let p = nodes.as_ptr() as *const f64;
+unsafe fn load(nodes: &[Vec3], i: [usize; 4]) -> V3 {
+    let mask = _mm256_set_epi64x(0, -1, -1, -1);
+    let at = |k: usize| _mm256_maskload_pd(nodes.as_ptr().add(i[k]) as *const f64, mask);
+    let (p0, p1, p2, p3) = (at(0), at(1), at(2), at(3));
+    // [x0 x1 z0 z1], [y0 y1 0 0], [x2 x3 z2 z3], [y2 y3 0 0].
+    let (t0, t1) = (_mm256_unpacklo_pd(p0, p1), _mm256_unpackhi_pd(p0, p1));
+    let (t2, t3) = (_mm256_unpacklo_pd(p2, p3), _mm256_unpackhi_pd(p2, p3));
     V3 {
-        x: _mm256_i64gather_pd::<8>(p, offsets),
-        y: _mm256_i64gather_pd::<8>(p.add(1), offsets),
-        z: _mm256_i64gather_pd::<8>(p.add(2), offsets),
+        x: _mm256_permute2f128_pd::<0x20>(t0, t2),
+        y: _mm256_permute2f128_pd::<0x20>(t1, t3),
+        z: _mm256_permute2f128_pd::<0x31>(t0, t2),
     }
 }
 
 /// The vectors `nodes[index] − o` of four nodes.
 #[inline(always)]
-unsafe fn gather(nodes: &[Vec3], offsets: __m256i, o: V3) -> V3 {
-    sub(load(nodes, offsets), o)
+unsafe fn gather(nodes: &[Vec3], i: [usize; 4], o: V3) -> V3 {
+    sub(load(nodes, i), o)
 }
 
 /// The three corners of triangles `t .. t + 4` relative to `o` (`geometry::corners`).
@@ -158,10 +172,22 @@ unsafe fn gather(nodes: &[Vec3], offsets: __m256i, o: V3) -> V3 {
 unsafe fn corners4(positions: &[Vec3], triangles: &[[usize; 3]], t: usize, o: V3) -> [V3; 3] {
     let n = positions.len();
     [
-        gather(positions, corner_offsets(triangles, t, 0, n), o),
-        gather(positions, corner_offsets(triangles, t, 1, n), o),
-        gather(positions, corner_offsets(triangles, t, 2, n), o),
+        gather(positions, corner_nodes(triangles, t, 0, n), o),
+        gather(positions, corner_nodes(triangles, t, 1, n), o),
+        gather(positions, corner_nodes(triangles, t, 2, n), o),
     ]
+}
+
+/// Adds four triangles' volume terms `w` to `v` and first-moment terms `s` to `first`,
+/// lane by lane in triangle order (the scalar loop's order; the two sums are independent,
+/// so adding all of `w` before `s` changes nothing).
+#[inline(always)]
+unsafe fn add_moments(v: &mut f64, first: &mut Vec3, w: __m256d, s: V3) {
+    let (w, s) = (lanes(w), lanes3(s));
+    for l in 0..4 {
+        *v += w[l];
+        *first += Vec3::new(s[0][l], s[1][l], s[2][l]);
+    }
 }
 
 /// Triangles handled in lanes: the largest multiple of 4.
@@ -187,12 +213,7 @@ pub(crate) unsafe fn volume_first_moment(
     for t in (0..whole(triangles)).step_by(4) {
         let [a, b, c] = corners4(positions, triangles, t, ov);
         let w = dot(a, cross(b, c));
-        let s = scale(add(add(a, b), c), w);
-        let (w, s) = (lanes(w), lanes3(s));
-        for l in 0..4 {
-            *v6 += w[l];
-            *first += Vec3::new(s[0][l], s[1][l], s[2][l]);
-        }
+        add_moments(v6, first, w, scale(add(add(a, b), c), w));
     }
     whole(triangles)
 }
@@ -215,12 +236,12 @@ pub(crate) unsafe fn centroid_moment(
     for t in (0..whole(triangles)).step_by(4) {
         let [a, b, c] = corners4(positions, triangles, t, ov);
         let vt = _mm256_div_pd(dot(a, cross(b, c)), six);
-        let s = scale(add(add(a, b), c), _mm256_div_pd(vt, four));
-        let (vt, s) = (lanes(vt), lanes3(s));
-        for l in 0..4 {
-            *v += vt[l];
-            *first += Vec3::new(s[0][l], s[1][l], s[2][l]);
-        }
+        add_moments(
+            v,
+            first,
+            vt,
+            scale(add(add(a, b), c), _mm256_div_pd(vt, four)),
+        );
     }
     whole(triangles)
 }
@@ -251,10 +272,8 @@ pub(crate) unsafe fn volume_gradient_moment(
         let g0 = lanes3(div(bc, six));
         let g1 = lanes3(div(cross(c, a), six));
         let g2 = lanes3(div(cross(a, b), six));
-        let (w, s) = (lanes(w), lanes3(s));
+        add_moments(v6, first, w, s);
         for l in 0..4 {
-            *v6 += w[l];
-            *first += Vec3::new(s[0][l], s[1][l], s[2][l]);
             let tri = triangles[t + l];
             gradient[tri[0]] += Vec3::new(g0[0][l], g0[1][l], g0[2][l]);
             gradient[tri[1]] += Vec3::new(g1[0][l], g1[1][l], g1[2][l]);
@@ -284,9 +303,9 @@ pub(crate) unsafe fn cubic(
     let n = positions.len().min(gradient.len());
     for t in (0..whole(triangles)).step_by(4) {
         let off = [
-            corner_offsets(triangles, t, 0, n),
-            corner_offsets(triangles, t, 1, n),
-            corner_offsets(triangles, t, 2, n),
+            corner_nodes(triangles, t, 0, n),
+            corner_nodes(triangles, t, 1, n),
+            corner_nodes(triangles, t, 2, n),
         ];
         let (a, b, cc) = (
             gather(positions, off[0], ov),
@@ -337,16 +356,6 @@ unsafe fn set4(v: [f64; 4]) -> __m256d {
     _mm256_set_pd(v[3], v[2], v[1], v[0])
 }
 
-/// Offsets (node index × 3) of four node indices, each checked against `n`.
-#[inline(always)]
-unsafe fn node_offsets(i: [usize; 4], n: usize) -> __m256i {
-    for &k in &i {
-        assert!(k < n, "node index {k} out of range for {n} nodes");
-    }
-    let v = _mm256_set_epi64x(i[3] as i64, i[2] as i64, i[1] as i64, i[0] as i64);
-    _mm256_add_epi64(v, _mm256_slli_epi64::<1>(v))
-}
-
 /// The forces of four elements of `elastic::element_kernel`, added to `forces` element by
 /// element in the given order (node 1 += f1, node 2 += f2, node 0 −= f1 + f2, as the scalar
 /// kernel does); returns their energies A0·w. `refs` are the elements' reference data,
@@ -365,9 +374,9 @@ pub(crate) unsafe fn elastic4(
 ) -> [f64; 4] {
     let n = positions.len();
     let corner = |c: usize| [tris[0][c], tris[1][c], tris[2][c], tris[3][c]];
-    let x0 = load(positions, node_offsets(corner(0), n));
-    let u1 = sub(load(positions, node_offsets(corner(1), n)), x0);
-    let u2 = sub(load(positions, node_offsets(corner(2), n)), x0);
+    let x0 = load(positions, checked(corner(0), n));
+    let u1 = sub(load(positions, checked(corner(1), n)), x0);
+    let u2 = sub(load(positions, checked(corner(2), n)), x0);
     let [r0, r1, r2, r3] = refs;
     let gi0 = set4([r0.ginv[0], r1.ginv[0], r2.ginv[0], r3.ginv[0]]);
     let gi1 = set4([r0.ginv[1], r1.ginv[1], r2.ginv[1], r3.ginv[1]]);
@@ -469,10 +478,10 @@ pub(crate) unsafe fn bending4(
 ) -> [f64; 4] {
     let n = positions.len();
     let node = |c: usize| [hinges[0][c], hinges[1][c], hinges[2][c], hinges[3][c]];
-    let a = load(positions, node_offsets(node(0), n));
-    let b = load(positions, node_offsets(node(1), n));
-    let c = load(positions, node_offsets(node(2), n));
-    let d = load(positions, node_offsets(node(3), n));
+    let a = load(positions, checked(node(0), n));
+    let b = load(positions, checked(node(1), n));
+    let c = load(positions, checked(node(2), n));
+    let d = load(positions, checked(node(3), n));
     let one = _mm256_set1_pd(1.0);
     // `bending::hinge_geometry`.
     let e = sub(b, a);
