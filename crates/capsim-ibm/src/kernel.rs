@@ -143,7 +143,7 @@ impl Kernel {
 
     /// [`Kernel::weights`] and [`Kernel::weight_derivatives`] at once, bit for bit (for the
     /// Peskin kernel one square root and one division for the whole row: `peskin4_row`).
-    #[inline]
+    #[inline(always)]
     pub fn weights_and_derivatives(self, x: f64) -> (i64, [f64; MAX_SUPPORT], [f64; MAX_SUPPORT]) {
         let first = floor_i64(x - self.half_width()) + 1;
         if self == Kernel::Peskin4 {
@@ -164,7 +164,7 @@ impl Kernel {
     ///
     /// The first index is ⌊x − h⌋ + 1 with h the half-width, so that every node with
     /// |x − j| < h is included.
-    #[inline]
+    #[inline(always)]
     pub fn weights(self, x: f64) -> (i64, [f64; MAX_SUPPORT]) {
         let first = floor_i64(x - self.half_width()) + 1;
         if self == Kernel::Peskin4 {

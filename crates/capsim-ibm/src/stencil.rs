@@ -179,7 +179,7 @@ impl Weights {
 
     /// [`Weights::new`] and the derivatives of the weights with respect to the marker
     /// coordinates (as [`Kernel::weight_derivatives`], bit for bit).
-    #[inline]
+    #[inline(always)]
     pub fn with_derivatives(kernel: Kernel, p: Vec3) -> (Weights, [[f64; MAX_SUPPORT]; 3]) {
         let mut s = Weights {
             width: kernel.support(),
