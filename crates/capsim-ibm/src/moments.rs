@@ -128,15 +128,26 @@ fn runs_blocks<T: Real>(src: &FluidVelocity<'_, T>, runs: &[NodeRun], out: &mut 
     let slot = geom.box_nodes();
     let (f, f_len, odd) = fluid.population_ptr();
     let nx = geom.nx;
+    // After an odd step population i of node n sits in slot ī of the neighbour n − c_i:
+    // opposite(i)·slot + n − (c_ix + nx (c_iy + ny c_iz)) when neither y nor z wraps (y in
+    // 1..ny − 1, z in 1..nz − 1; x never wraps), else `neighbor_xyz` resolves the wrap. The
+    // same indices, with one add per population instead of a neighbour computation
+    // (session 15).
+    let shift: [isize; Q] = std::array::from_fn(|i| {
+        let c = C[i];
+        let plane = (nx * geom.ny) as isize;
+        (opposite(i) * slot) as isize
+            - (c[0] as isize + nx as isize * c[1] as isize + plane * c[2] as isize)
+    });
     let bases = |r: &NodeRun| -> [usize; Q] {
-        std::array::from_fn(|i| {
-            if odd {
-                let [x, y, z] = r.coords;
-                opposite(i) * slot + geom.neighbor_xyz(x, y, z, i, -1)
-            } else {
-                i * slot + r.node
-            }
-        })
+        let [x, y, z] = r.coords;
+        if !odd {
+            std::array::from_fn(|i| i * slot + r.node)
+        } else if (1..geom.ny - 1).contains(&y) && (1..geom.nz - 1).contains(&z) {
+            std::array::from_fn(|i| (r.node as isize + shift[i]) as usize)
+        } else {
+            std::array::from_fn(|i| opposite(i) * slot + geom.neighbor_xyz(x, y, z, i, -1))
+        }
     };
     let mut ring = [[0usize; Q]; AHEAD + 1];
     for (k, r) in runs.iter().take(AHEAD).enumerate() {
@@ -405,7 +416,9 @@ mod tests {
             for step in 0..2 {
                 fluid.step(uniform);
                 let src = FluidVelocity::new(&fluid, uniform);
-                // Runs of fluid nodes along x in every row of a few planes.
+                // Runs of fluid nodes along x in every row of a few planes: z = 0 and 9 (the
+                // periodic seam, where the odd-step bases take the neighbour computation) and
+                // z = 4 (the offset table).
                 let mut runs = Vec::new();
                 let mut at = 0;
                 for z in [0, 4, 9] {
