@@ -498,9 +498,11 @@ impl<T: Real> PlaneTasks<'_, T> {
     /// plane's markers into the buffer, then the rows written into the field.
     ///
     /// `inline(always)`: it is compiled into [`PlaneTasks::run_avx2`] with AVX2, where the
-    /// 4-lane f64 products and conversions of [`add_marker`] are single instructions (a
-    /// closure called from a `target_feature` function is not inlined into it, and ran with
-    /// SSE2's 2-lane halves until session 15). The values are the same IEEE operations.
+    /// 4-lane f64 products and conversions of [`add_marker`] are single instructions. Until
+    /// session 15 the task was a closure defined in [`spread`] and called from an AVX2
+    /// wrapper: a closure is compiled with the target features of the function that defines
+    /// it, not of its caller, so it ran with SSE2's 2-lane halves. The values are the same
+    /// IEEE operations.
     #[inline(always)]
     fn run(&self, t: usize, buf: &mut [T], spans: &mut [(u32, u32)]) {
         let [ex, ey, _] = self.frame.extent;

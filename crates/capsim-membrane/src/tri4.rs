@@ -1,8 +1,10 @@
 //! The triangle sums of the volume correction and the centroid, and the forces of the
 //! elastic elements and bending hinges, four at a time in AVX2 lanes (session 15).
 //!
-//! Closures are avoided in the lane code: a closure is not compiled with its enclosing
-//! function's target features, so the intrinsics called in it would not be inlined.
+//! No closure is handed to a library function in the lane code (`std::array::from_fn`,
+//! `map`): the closure then runs inside that function, which is not compiled with AVX2, so
+//! the intrinsics called in it are not inlined (callgrind showed `core::array::try_from_fn`
+//! and `_mm256_i64gather_pd` as calls). Closures called directly here are fine.
 //!
 //! Each lane computes one triangle's terms with the operations of the scalar code in
 //! [`crate::geometry`] and [`crate::volume`], in the same order (no fused multiply–add:
