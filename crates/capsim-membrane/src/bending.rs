@@ -233,6 +233,7 @@ pub(crate) fn bending_forces_lanes(
         return Ok(0.0);
     }
     let mut energy = 0.0;
+    #[cfg_attr(not(target_arch = "x86_64"), allow(unused_mut))]
     let mut hinges = hinges;
     #[cfg(target_arch = "x86_64")]
     if lanes && crate::tri4::available() {

@@ -308,7 +308,9 @@ fn element_loop<W: Fn(f64, f64) -> (f64, f64, f64)>(
     forces: &mut [Vec3],
     positions: &[Vec3],
     reference: &ElasticReference,
-    mut elements: impl Iterator<Item = usize>,
+    #[cfg_attr(not(target_arch = "x86_64"), allow(unused_mut))] mut elements: impl Iterator<
+        Item = usize,
+    >,
     w: &W,
     params: &ElasticParams,
     lanes: bool,

@@ -335,6 +335,13 @@ mod tests {
     /// of every remainder mod 4 (which the scalar tail finishes).
     #[test]
     fn lane_forces_are_the_scalar_ones() {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            assert!(
+                crate::tri4::available(),
+                "CAPSIM_MEMBRANE_LANES=off: this test would compare the scalar path with itself"
+            );
+        }
         let bits = |v: &Vec3| [v.x.to_bits(), v.y.to_bits(), v.z.to_bits()];
         for law in [Law::NeoHookean, Law::Skalak { c: 10.0 }] {
             let mut p = params(0.05);

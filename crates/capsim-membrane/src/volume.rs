@@ -130,6 +130,40 @@ fn volume_centroid_gradient(
     (v6 / 6.0, o + first / (4.0 * v6))
 }
 
+/// The coefficients of the correction's cubic 6V(x + α g) = c0 + c1 α + c2 α² + c3 α³, with
+/// the local origin o = the first node, moved with it (`g` = `gradient`, one entry per
+/// node). With `lanes`, four triangles at a time in AVX2 where the CPU has it (the same sums
+/// bit for bit, see `tri4`).
+fn cubic_coefficients(
+    positions: &[Vec3],
+    gradient: &[Vec3],
+    triangles: &[[usize; 3]],
+    lanes: bool,
+) -> [f64; 4] {
+    let o = positions[0];
+    let go = gradient[0];
+    #[cfg_attr(not(target_arch = "x86_64"), allow(unused_mut))]
+    let mut sums = [0.0; 4];
+    let done = tri4_lanes!(
+        lanes,
+        crate::tri4::cubic(positions, gradient, triangles, o, go, &mut sums)
+    );
+    let [mut c0, mut c1, mut c2, mut c3] = sums;
+    for t in &triangles[done..] {
+        let (a, b, c) = corners(positions, t, o);
+        let (ga, gb, gc) = (
+            gradient[t[0]] - go,
+            gradient[t[1]] - go,
+            gradient[t[2]] - go,
+        );
+        c0 += a.dot(b.cross(c));
+        c1 += ga.dot(b.cross(c)) + a.dot(gb.cross(c)) + a.dot(b.cross(gc));
+        c2 += a.dot(gb.cross(gc)) + ga.dot(b.cross(gc)) + ga.dot(gb.cross(c));
+        c3 += ga.dot(gb.cross(gc));
+    }
+    [c0, c1, c2, c3]
+}
+
 /// Restores the enclosed volume to `v0` by one normal step x_n ← x_n + α ∂V/∂x_n (see the
 /// module doc); with `recentre`, a rigid translation then puts the centroid back where it was.
 ///
@@ -191,27 +225,7 @@ fn correct(
     if v_before.is_nan() || v_before <= 0.0 {
         return Err(MembraneError::NonPositiveVolume { volume: v_before });
     }
-    // Cubic 6V(α) = c0 + c1 α + c2 α² + c3 α³ (local origin o = first node, moved with it).
-    let o = positions[0];
-    let go = gradient[0];
-    let mut sums = [0.0; 4];
-    let done = tri4_lanes!(
-        lanes,
-        crate::tri4::cubic(positions, gradient, triangles, o, go, &mut sums)
-    );
-    let [mut c0, mut c1, mut c2, mut c3] = sums;
-    for t in &triangles[done..] {
-        let (a, b, c) = corners(positions, t, o);
-        let (ga, gb, gc) = (
-            gradient[t[0]] - go,
-            gradient[t[1]] - go,
-            gradient[t[2]] - go,
-        );
-        c0 += a.dot(b.cross(c));
-        c1 += ga.dot(b.cross(c)) + a.dot(gb.cross(c)) + a.dot(b.cross(gc));
-        c2 += a.dot(gb.cross(gc)) + ga.dot(b.cross(gc)) + ga.dot(gb.cross(c));
-        c3 += ga.dot(gb.cross(gc));
-    }
+    let [c0, c1, c2, c3] = cubic_coefficients(positions, gradient, triangles, lanes);
     let target = 6.0 * v0;
     // Newton on the cubic. Stop when the polynomial residual is at round-off of the volume
     // (|f| ≤ 1e-14·6V0) or the step no longer changes α; a relative-step test alone would never
@@ -344,6 +358,13 @@ mod tests {
     #[test]
     fn lane_passes_are_the_scalar_ones() {
         use crate::geometry::{centroid_with, volume_centroid_with};
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            assert!(
+                crate::tri4::available(),
+                "CAPSIM_MEMBRANE_LANES=off: this test would compare the scalar path with itself"
+            );
+        }
         let bits = |v: Vec3| [v.x.to_bits(), v.y.to_bits(), v.z.to_bits()];
         let m = Mesh::icosphere(3, 10.0).unwrap();
         let mut x: Vec<Vec3> = m
@@ -361,6 +382,14 @@ mod tests {
             assert_eq!(v1.to_bits(), v2.to_bits(), "cut {cut}");
             assert_eq!(bits(c1), bits(c2), "cut {cut}");
             assert!(g1.iter().zip(&g2).all(|(a, b)| bits(*a) == bits(*b)));
+            // The cubic's four sums themselves (the corrected positions below hardly see
+            // the last bits of c2 and c3).
+            let (k1, k2) = (
+                cubic_coefficients(&x, &g1, tris, true),
+                cubic_coefficients(&x, &g1, tris, false),
+            );
+            assert_eq!(k1.map(f64::to_bits), k2.map(f64::to_bits), "cut {cut}");
+            assert!(k2.iter().all(|k| k.abs() > 0.0), "{k2:?}");
             let (v1, c1) = volume_centroid_with(&x, tris, true);
             let (v2, c2) = volume_centroid_with(&x, tris, false);
             assert_eq!((v1.to_bits(), bits(c1)), (v2.to_bits(), bits(c2)));
