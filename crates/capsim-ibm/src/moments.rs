@@ -133,9 +133,9 @@ fn runs_blocks<T: Real>(src: &FluidVelocity<'_, T>, runs: &[NodeRun], out: &mut 
     // 1..ny − 1, z in 1..nz − 1; x never wraps), else `neighbor_xyz` resolves the wrap. The
     // same indices, with one add per population instead of a neighbour computation
     // (session 15).
+    let plane = (nx * geom.ny) as isize;
     let shift: [isize; Q] = std::array::from_fn(|i| {
         let c = C[i];
-        let plane = (nx * geom.ny) as isize;
         (opposite(i) * slot) as isize
             - (c[0] as isize + nx as isize * c[1] as isize + plane * c[2] as isize)
     });

@@ -233,19 +233,10 @@ pub(crate) fn bending_forces_lanes(
         return Ok(0.0);
     }
     let mut energy = 0.0;
-    #[cfg_attr(not(target_arch = "x86_64"), allow(unused_mut))]
-    let mut hinges = hinges;
-    #[cfg(target_arch = "x86_64")]
-    if lanes && crate::tri4::available() {
-        loop {
-            let (batch, got) = crate::next4(&mut hinges);
-            if got < 4 {
-                for &k in &batch[..got] {
-                    energy += hinge_forces(forces, positions, reference, kb, k);
-                }
-                return Ok(kb * energy);
-            }
-            // SAFETY: the CPU has AVX2 (checked above).
+    let rest = crate::batches_of_four(hinges, crate::lanes_on(lanes), |batch| {
+        #[cfg(target_arch = "x86_64")]
+        {
+            // SAFETY: the CPU has AVX2 (`lanes_on`).
             let e = unsafe {
                 crate::tri4::bending4(
                     forces,
@@ -259,10 +250,10 @@ pub(crate) fn bending_forces_lanes(
                 energy += v;
             }
         }
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = lanes;
-    for k in hinges {
+        #[cfg(not(target_arch = "x86_64"))]
+        let _ = batch;
+    });
+    for k in rest {
         energy += hinge_forces(forces, positions, reference, kb, k);
     }
     Ok(kb * energy)

@@ -308,26 +308,16 @@ fn element_loop<W: Fn(f64, f64) -> (f64, f64, f64)>(
     forces: &mut [Vec3],
     positions: &[Vec3],
     reference: &ElasticReference,
-    #[cfg_attr(not(target_arch = "x86_64"), allow(unused_mut))] mut elements: impl Iterator<
-        Item = usize,
-    >,
+    elements: impl Iterator<Item = usize>,
     w: &W,
     params: &ElasticParams,
     lanes: bool,
 ) -> f64 {
     let mut energy = 0.0;
-    #[cfg(target_arch = "x86_64")]
-    if lanes && crate::tri4::available() {
-        loop {
-            let (batch, got) = crate::next4(&mut elements);
-            if got < 4 {
-                for &t in &batch[..got] {
-                    let (tri, el) = (reference.triangles[t], &reference.elements[t]);
-                    energy += element_kernel(forces, positions, tri, el, w);
-                }
-                return energy;
-            }
-            // SAFETY: the CPU has AVX2 (checked above).
+    let rest = crate::batches_of_four(elements, crate::lanes_on(lanes), |batch| {
+        #[cfg(target_arch = "x86_64")]
+        {
+            // SAFETY: the CPU has AVX2 (`lanes_on`).
             let e = unsafe {
                 crate::tri4::elastic4(
                     forces,
@@ -342,10 +332,10 @@ fn element_loop<W: Fn(f64, f64) -> (f64, f64, f64)>(
                 energy += v;
             }
         }
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = (lanes, params);
-    for t in elements {
+        #[cfg(not(target_arch = "x86_64"))]
+        let _ = (batch, params);
+    });
+    for t in rest {
         let (tri, el) = (reference.triangles[t], &reference.elements[t]);
         energy += element_kernel(forces, positions, tri, el, w);
     }

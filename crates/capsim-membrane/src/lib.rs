@@ -19,37 +19,64 @@
 macro_rules! tri4_lanes {
     ($lanes:expr, $call:expr) => {{
         #[cfg(target_arch = "x86_64")]
-        let done = if $lanes && crate::tri4::available() {
-            // SAFETY: the CPU has AVX2 (checked just above).
+        let done = if crate::lanes_on($lanes) {
+            // SAFETY: the CPU has AVX2 (checked by `lanes_on`).
             unsafe { $call }
         } else {
             0
         };
         #[cfg(not(target_arch = "x86_64"))]
         let done = {
-            let _ = $lanes;
+            let _ = crate::lanes_on($lanes);
             0
         };
         done
     }};
 }
 
-/// Up to four items of `it`: the items and their count (fewer than four only at its end).
-#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+/// Whether the AVX2 lanes of [`tri4`] are used (asked for with `lanes`, on x86_64, with
+/// AVX2 and not switched off).
 #[inline]
-pub(crate) fn next4(it: &mut impl Iterator<Item = usize>) -> ([usize; 4], usize) {
-    let mut batch = [0; 4];
-    let mut got = 0;
-    while got < 4 {
-        match it.next() {
-            Some(v) => {
-                batch[got] = v;
-                got += 1;
+pub(crate) fn lanes_on(lanes: bool) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        lanes && tri4::available()
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = lanes;
+        false
+    }
+}
+
+/// Hands the items of `it` to `full` in whole batches of four when `lanes` (in order), and
+/// returns the items left for the caller's scalar loop: fewer than four at the end, or all of
+/// them without `lanes`.
+pub(crate) fn batches_of_four<I: Iterator<Item = usize>>(
+    mut it: I,
+    lanes: bool,
+    mut full: impl FnMut([usize; 4]),
+) -> std::iter::Chain<std::iter::Take<std::array::IntoIter<usize, 4>>, I> {
+    if lanes {
+        loop {
+            let mut batch = [0; 4];
+            let mut got = 0;
+            while got < 4 {
+                match it.next() {
+                    Some(v) => {
+                        batch[got] = v;
+                        got += 1;
+                    }
+                    None => break,
+                }
             }
-            None => break,
+            if got < 4 {
+                return batch.into_iter().take(got).chain(it);
+            }
+            full(batch);
         }
     }
-    (batch, got)
+    [0; 4].into_iter().take(0).chain(it)
 }
 
 pub mod bench;
