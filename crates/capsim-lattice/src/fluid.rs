@@ -11,6 +11,7 @@ use crate::real::Real;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::ops::Range;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use thiserror::Error;
 
@@ -158,10 +159,12 @@ pub struct Fluid<T: Real> {
     plane_links: Vec<usize>,
     /// Lag (in natural index) after which a link's inputs are all written: nx·ny + nx + 1.
     link_lag: usize,
-    /// Plane ranges of the chunks of a plain step.
+    /// Plane ranges of the chunks of a plain step (a ring, see [`EdgeClaims`]).
     chunks: Vec<Range<usize>>,
-    /// The deferred planes of a plain step (first and last plane of every chunk).
-    deferred: Vec<usize>,
+    /// 0..chunks.len(): the plain step sweeps every chunk of its ring.
+    chunk_order: Vec<usize>,
+    /// Who applies the links of the chunks' edge planes in the sweep in progress.
+    claims: EdgeClaims,
     /// Work lists of a split step, rebuilt in place each split step (capacity reserved at
     /// construction, so no allocation in the time-step loop).
     split: SplitPlan,
@@ -207,11 +210,9 @@ pub struct FluidState<T: Real> {
 pub struct StepTimings {
     /// Steps timed.
     pub steps: u64,
-    /// Stream–collide sweep with the wall links fused into it, seconds.
+    /// Stream–collide sweep with the wall links fused into it (since session 16 those of
+    /// the chunks' edge planes too, see `EdgeClaims`), seconds.
     pub sweep_s: f64,
-    /// Deferred wall links (those of the chunks' edge planes), seconds; plain steps only
-    /// (a split step counts them in its sweep phases).
-    pub walls_s: f64,
     /// Whole steps, seconds.
     pub total_s: f64,
 }
@@ -277,8 +278,8 @@ impl<T: Real> Fluid<T> {
             std::env::var("CAPSIM_WIDE_WALLS").as_deref() == Ok("1"),
         );
         let (plane_rows, plane_links) = plane_index(&geom);
-        // One thread: one chunk (two deferred planes); more: two chunks per thread, enough
-        // for balance with few chunk edges (their links are deferred).
+        // One thread: one chunk; more: two chunks per thread, enough for balance (the links
+        // of a chunk's edge planes wait for a neighbour, see `EdgeClaims`).
         let parts = if config.threads == 1 {
             1
         } else {
@@ -286,8 +287,9 @@ impl<T: Real> Fluid<T> {
         };
         let mut chunks = Vec::new();
         split_planes(0..geom.nz, parts, &mut chunks);
-        let deferred = chunk_edges(&chunks);
+        let chunk_order = (0..chunks.len()).collect();
         let split = SplitPlan::with_capacity(config.threads);
+        let claims = EdgeClaims::new(split.ring.capacity().max(chunks.len()));
         let link_lag = geom.nx * geom.ny + geom.nx + 1;
         // Padded by one chunk: the sweep's tail loads may read past the last row.
         let f = vec![T::ZERO; slot * Q + crate::kernel::LANES];
@@ -310,7 +312,8 @@ impl<T: Real> Fluid<T> {
             plane_rows,
             plane_links,
             chunks,
-            deferred,
+            chunk_order,
+            claims,
             split,
             link_lag,
             simd: SimdLevel::detect(),
@@ -494,26 +497,19 @@ impl<T: Real> Fluid<T> {
         let ptr = SyncPtr(self.f.as_mut_ptr());
         let this = &*self;
         let timed = t0.is_some();
+        this.claims.reset(this.chunks.len());
         let run = || {
-            let ctx = this.step_ctx(ptr, vel, body_force, this.odd);
+            let ctx = this.step_ctx(ptr, vel, body_force, this.odd, &this.chunks);
             let a = timed.then(std::time::Instant::now);
-            ctx.sweep(&this.chunks);
-            let b = timed.then(std::time::Instant::now);
-            ctx.deferred(&this.deferred);
-            match (a, b) {
-                (Some(a), Some(b)) => {
-                    [b.duration_since(a).as_secs_f64(), b.elapsed().as_secs_f64()]
-                }
-                _ => [0.0; 2],
-            }
+            ctx.sweep(&this.chunk_order);
+            a.map_or(0.0, |a| a.elapsed().as_secs_f64())
         };
-        let split = match &self.pool {
+        let sweep_s = match &self.pool {
             None => run(),
             Some(pool) => pool.install(run),
         };
         if let (Some(t), Some(acc)) = (t0, self.timing.as_mut()) {
-            acc.sweep_s += split[0];
-            acc.walls_s += split[1];
+            acc.sweep_s += sweep_s;
             acc.total_s += t.elapsed().as_secs_f64();
             acc.steps += 1;
         }
@@ -543,7 +539,9 @@ impl<T: Real> Fluid<T> {
     /// the one of `step` bit for bit (up to the sign of zero forces outside `held`). With no
     /// pool (one thread) the phases run in sequence, the concurrent work after the other
     /// planes' sweep. Falls back to `step` followed by the two calls when `held` leaves fewer
-    /// than two planes on either side of the split (then nothing overlaps). Allocation-free.
+    /// than two planes on either side of the split (then nothing overlaps). A span that
+    /// would leave a single plane on one side of the periodic seam, inside it or outside, is
+    /// held one plane wider there (`no_single_plane_pieces`). Allocation-free.
     pub fn step_overlapped(
         &mut self,
         body_force: [f64; 3],
@@ -553,6 +551,11 @@ impl<T: Real> Fluid<T> {
         let t0 = std::time::Instant::now();
         let nz = self.geom.nz;
         let fits = held.start < nz && held.len >= 2 && held.len + 2 <= nz;
+        let held = fits.then(|| no_single_plane_pieces(held, nz)).flatten();
+        let (fits, held) = match held {
+            Some(h) => (true, h),
+            None => (false, PlaneSpan { start: 0, len: 0 }),
+        };
         if fits && self.pool.is_none() {
             return self.step_held_first(body_force, held, work, t0);
         }
@@ -584,6 +587,7 @@ impl<T: Real> Fluid<T> {
         }
         let threads = self.config.threads;
         self.split.plan(held, nz, threads);
+        self.claims.reset(self.split.ring.len());
         let pool = self.pool.clone().expect("checked above");
         let odd = self.odd;
         let times = pool.install(|| {
@@ -647,6 +651,7 @@ impl<T: Real> Fluid<T> {
     ) -> OverlapTimes {
         let nz = self.geom.nz;
         self.split.plan(held, nz, 1);
+        self.claims.reset(self.split.ring.len());
         let odd = self.odd;
         let vel = self.velocity_out((held.start, held.len));
         let ptr = SyncPtr(self.f.as_mut_ptr());
@@ -677,8 +682,9 @@ impl<T: Real> Fluid<T> {
     }
 
     /// One part of the current split plan, swept with parity `odd` through `ptr` (taken
-    /// from this fluid's populations): its chunks, then its deferred chunk-edge links. The
-    /// held part sees the force field; the rest part runs while the field is moved out.
+    /// from this fluid's populations): its chunks with their wall links, the edge planes'
+    /// as [`EdgeClaims`] decides across both parts (the plan resets the claims). The held
+    /// part sees the force field; the rest part runs while the field is moved out.
     fn sweep_split_part(
         &self,
         ptr: SyncPtr<T>,
@@ -687,13 +693,11 @@ impl<T: Real> Fluid<T> {
         odd: bool,
         part: SplitPart,
     ) {
-        let ctx = self.step_ctx(ptr, vel, body_force, odd);
-        let (chunks, deferred) = match part {
-            SplitPart::Held => (&self.split.held, &self.split.deferred_held),
-            SplitPart::Rest => (&self.split.rest, &self.split.deferred_rest),
-        };
-        ctx.sweep(chunks);
-        ctx.deferred(deferred);
+        let ctx = self.step_ctx(ptr, vel, body_force, odd, &self.split.ring);
+        ctx.sweep(match part {
+            SplitPart::Held => &self.split.held,
+            SplitPart::Rest => &self.split.rest,
+        });
     }
 
     /// Step timing of a split step that started at `t0` (if timing is on).
@@ -715,17 +719,20 @@ impl<T: Real> Fluid<T> {
         self.timing
     }
 
-    /// The context of a sweep of parity `odd` (true: an odd step), with the fields this fluid
-    /// has now; `vel` (from [`Fluid::velocity_out`]) receives the collision velocity of the
-    /// nodes swept with the force field.
-    fn step_ctx(
-        &self,
+    /// The context of a sweep of parity `odd` (true: an odd step) over chunks of `ring`,
+    /// with the fields this fluid has now; `vel` (from [`Fluid::velocity_out`]) receives the
+    /// collision velocity of the nodes swept with the force field.
+    fn step_ctx<'a>(
+        &'a self,
         ptr: SyncPtr<T>,
         vel: Option<[SyncPtr<T>; 3]>,
         body_force: [f64; 3],
         odd: bool,
-    ) -> StepCtx<'_, T> {
+        ring: &'a [Range<usize>],
+    ) -> StepCtx<'a, T> {
         StepCtx {
+            ring,
+            claims: &self.claims,
             ptr,
             vel,
             vel_box: self.velocity_box,
@@ -1537,17 +1544,22 @@ enum SplitPart {
     Rest,
 }
 
-/// The chunks and deferred planes of one split step.
+/// The chunks of one split step: the ring of all chunks in plane order (the links of a
+/// chunk's edge planes are applied as [`EdgeClaims`] decides), and which of them each part
+/// sweeps, in sweep order.
 #[derive(Debug, Default)]
 struct SplitPlan {
-    /// Chunks (plane ranges) of the held planes.
-    held: Vec<Range<usize>>,
-    /// Chunks of the other planes.
-    rest: Vec<Range<usize>>,
-    /// Chunk-edge planes whose links read only held planes (applied after the held sweep).
-    deferred_held: Vec<usize>,
-    /// All other chunk-edge planes (applied after the rest sweep).
-    deferred_rest: Vec<usize>,
+    /// Every chunk, sorted by first plane: chunk k + 1 (mod len) starts where chunk k ends
+    /// (mod nz).
+    ring: Vec<Range<usize>>,
+    /// Ring indices of the held planes' chunks.
+    held: Vec<usize>,
+    /// Ring indices of the other chunks, from the plane after the held span on around the
+    /// tube (so that one thread sweeping them in turn finds each chunk's left neighbour
+    /// done and takes that edge into its own stream).
+    rest: Vec<usize>,
+    /// The chunks before sorting, with whether each is held.
+    parts: Vec<(Range<usize>, bool)>,
 }
 
 impl SplitPlan {
@@ -1555,21 +1567,23 @@ impl SplitPlan {
     fn with_capacity(threads: usize) -> Self {
         let n = 16 * threads + 8;
         Self {
+            ring: Vec::with_capacity(n),
             held: Vec::with_capacity(n),
             rest: Vec::with_capacity(n),
-            deferred_held: Vec::with_capacity(2 * n),
-            deferred_rest: Vec::with_capacity(2 * n),
+            parts: Vec::with_capacity(n),
         }
     }
 
-    /// The plan for `held` (2 ≤ len ≤ nz − 2): the held planes in `threads` chunks, the
-    /// others in `4·threads` (one thread is busy with the concurrent work for part of the
-    /// phase; smaller chunks let the other steal the tail), split at the periodic seam.
+    /// The plan for `held` (2 ≤ len ≤ nz − 2, leaving no single plane on either side of the
+    /// periodic seam, inside or outside: [`no_single_plane_pieces`]): the held planes in
+    /// `threads` chunks, the others in `4·threads` (one thread is busy with the concurrent
+    /// work for part of the phase; smaller chunks let the other steal the tail), split at the
+    /// periodic seam.
     fn plan(&mut self, held: PlaneSpan, nz: usize, threads: usize) {
+        self.ring.clear();
         self.held.clear();
         self.rest.clear();
-        self.deferred_held.clear();
-        self.deferred_rest.clear();
+        self.parts.clear();
         let pieces = |start: usize, len: usize| -> [Range<usize>; 2] {
             if start + len <= nz {
                 [start..start + len, 0..0]
@@ -1582,46 +1596,191 @@ impl SplitPlan {
         let rp = pieces((held.start + held.len) % nz, nz - held.len);
         let (ht, rt) = (total(&hp), total(&rp));
         for p in hp.iter().filter(|p| !p.is_empty()) {
-            split_planes(p.clone(), (threads * p.len()).div_ceil(ht), &mut self.held);
+            split_planes(p.clone(), (threads * p.len()).div_ceil(ht), &mut self.ring);
         }
-        // One thread: one chunk per piece (every chunk edge is a deferred, cold plane).
+        let held_chunks = self.ring.len();
+        // One thread: one chunk per piece.
         let rest_parts = if threads == 1 { 1 } else { 4 * threads };
         for p in rp.iter().filter(|p| !p.is_empty()) {
             split_planes(
                 p.clone(),
                 (rest_parts * p.len()).div_ceil(rt),
-                &mut self.rest,
+                &mut self.ring,
             );
         }
-        let in_held = |z: usize| (z + nz - held.start) % nz < held.len;
-        for c in &self.held {
-            for z in edges(c) {
-                if in_held((z + nz - 1) % nz) && in_held((z + 1) % nz) {
-                    self.deferred_held.push(z);
-                } else {
-                    self.deferred_rest.push(z);
-                }
+        debug_assert!(self.ring.iter().all(|c| c.len() >= 2), "{:?}", self.ring);
+        self.parts.extend(
+            self.ring
+                .drain(..)
+                .enumerate()
+                .map(|(k, c)| (c, k < held_chunks)),
+        );
+        // Sorted by first plane (insertion sort: a few dozen chunks, no allocation).
+        for k in 1..self.parts.len() {
+            let mut j = k;
+            while j > 0 && self.parts[j - 1].0.start > self.parts[j].0.start {
+                self.parts.swap(j - 1, j);
+                j -= 1;
             }
         }
-        for c in &self.rest {
-            self.deferred_rest.extend(edges(c));
+        self.ring.extend(self.parts.iter().map(|(c, _)| c.clone()));
+        let after_held = (held.start + held.len) % nz;
+        let first_rest = self
+            .ring
+            .iter()
+            .position(|c| c.start == after_held)
+            .unwrap_or(0);
+        let n = self.ring.len();
+        for i in 0..n {
+            let k = (first_rest + i) % n;
+            if self.parts[k].1 {
+                self.held.push(k);
+            } else {
+                self.rest.push(k);
+            }
         }
     }
 }
 
-/// The edge planes of a chunk (first and last; one plane if the chunk has one).
-fn edges(c: &Range<usize>) -> impl Iterator<Item = usize> {
-    let last = c.end - 1;
-    std::iter::once(c.start).chain((last != c.start).then_some(last))
+/// `held` widened by a plane wherever it, or the planes outside it, would leave a single
+/// plane on one side of the periodic seam (a chunk of one plane has both its edges in one
+/// plane, which [`EdgeClaims`] does not allow); `None` if it then leaves fewer than two
+/// planes outside. Holding more planes changes no value: the held sweep's contract only
+/// grows.
+fn no_single_plane_pieces(mut held: PlaneSpan, nz: usize) -> Option<PlaneSpan> {
+    for _ in 0..4 {
+        let end = held.start + held.len;
+        if held.start == nz - 1 || held.start == 1 {
+            // A held piece [nz − 1, nz), or an outer piece [0, 1): start a plane earlier.
+            held.start -= 1;
+            held.len += 1;
+        } else if end == nz + 1 || end == nz - 1 {
+            // A held piece [0, 1), or an outer piece [nz − 1, nz): end a plane later.
+            held.len += 1;
+        } else {
+            return Some(held);
+        }
+        if held.len + 2 > nz {
+            return None;
+        }
+    }
+    Some(held)
 }
 
-/// The edge planes of every chunk, in order.
-fn chunk_edges(chunks: &[Range<usize>]) -> Vec<usize> {
-    chunks.iter().flat_map(edges).collect()
+/// Who applies the wall links of the chunks' edge planes (session 16). A link of plane z
+/// reads the planes z − 1 … z + 1, so the links of a chunk's first and last plane need its
+/// neighbours' sweeps. The two edge planes of the boundary between ring chunks k and k + 1
+/// (the last plane of k, the first of k + 1) are applied by exactly one of the two chunks,
+/// the first to find the other done ([`EdgeClaims::take_if_done`]):
+///
+/// * at its start, if the neighbour is already done (one thread sweeping the chunks in
+///   turn): the boundary's links join the chunk's own stream, one plane plus one row behind
+///   its sweep front, while their inputs are in cache;
+/// * else at its end, if the neighbour is done by then; else the neighbour, at its end,
+///   finds this chunk done.
+///
+/// Each chunk marks itself done (sequentially consistent) before it looks at its
+/// neighbours, so of two chunks that finish together at least one sees the other. Until
+/// session 15 every edge plane waited for a pass after the sweep, with its inputs out of
+/// cache: a split step of the d0 = 32 half tube had 20 such planes, the plain step 8, and a
+/// whole tube R = 40 swept in 20 chunks instead of 4 ran 10 % slower (two threads, three
+/// alternated pairs). The order in which links are applied does not matter (module
+/// `kernel`: no link reads a location a link writes), so the values are the same.
+#[derive(Debug)]
+struct EdgeClaims {
+    /// Per ring chunk: swept, with its own stream's links applied.
+    done: Vec<AtomicBool>,
+    /// Per boundary k (between ring chunks k and k + 1): taken by one of the two.
+    taken: Vec<AtomicBool>,
+}
+
+impl EdgeClaims {
+    /// Room for rings of up to `n` chunks.
+    fn new(n: usize) -> Self {
+        let flags = || (0..n).map(|_| AtomicBool::new(false)).collect();
+        Self {
+            done: flags(),
+            taken: flags(),
+        }
+    }
+
+    /// Clears the flags of the first `n` chunks and boundaries, before a sweep (the pool's
+    /// hand-off orders these stores before the sweep's loads).
+    fn reset(&self, n: usize) {
+        assert!(n <= self.done.len(), "a ring of {n} chunks");
+        for k in 0..n {
+            self.done[k].store(false, Ordering::Relaxed);
+            self.taken[k].store(false, Ordering::Relaxed);
+        }
+    }
+
+    /// Whether the caller takes boundary `b`: chunk `other`, the caller's neighbour across
+    /// it, is done, and nobody has taken it yet.
+    fn take_if_done(&self, other: usize, b: usize) -> bool {
+        self.done[other].load(Ordering::SeqCst) && !self.taken[b].swap(true, Ordering::SeqCst)
+    }
+
+    /// At the start of ring chunk `k` (of `ring`, over `nz` planes): the links it applies in
+    /// its stream, with the boundaries whose neighbour is already done.
+    fn start(&self, ring: &[Range<usize>], k: usize, nz: usize) -> OwnLinks {
+        let n = ring.len();
+        let planes = ring[k].clone();
+        let (left, right) = ((k + n - 1) % n, (k + 1) % n);
+        let left_now = n > 1 && self.take_if_done(left, left);
+        let right_now = n > 1 && self.take_if_done(right, k);
+        // A taken boundary's plane past the seam is not contiguous in the table.
+        let (lo, seam_lo) = match (left_now, planes.start) {
+            (false, s) => (s + 1, None),
+            (true, 0) => (0, Some(nz - 1)),
+            (true, s) => (s - 1, None),
+        };
+        let (hi, seam_hi) = match (right_now, planes.end) {
+            (false, e) => (e.saturating_sub(1), None),
+            (true, e) if e == nz => (nz, Some(0)),
+            (true, e) => (e + 1, None),
+        };
+        OwnLinks {
+            stream: lo..hi.max(lo),
+            seam: [seam_lo, seam_hi],
+            taken: [left_now, right_now],
+        }
+    }
+
+    /// At the end of ring chunk `k` (of a ring of `n`), after its own links: marks it done
+    /// (its writes happen before any neighbour's load that sees this) and returns the
+    /// boundaries it takes now.
+    fn finish(&self, n: usize, k: usize, own: &OwnLinks) -> [Option<usize>; 2] {
+        self.done[k].store(true, Ordering::SeqCst);
+        let left = (k + n - 1) % n;
+        let right = (k + 1) % n;
+        [
+            (!own.taken[0] && n > 1 && self.take_if_done(left, left)).then_some(left),
+            (!own.taken[1] && self.take_if_done(right, k)).then_some(k),
+        ]
+    }
+}
+
+/// The wall links a chunk applies itself ([`EdgeClaims::start`]).
+struct OwnLinks {
+    /// Planes whose links follow the sweep front (contiguous in the table).
+    stream: Range<usize>,
+    /// Planes past the periodic seam of a boundary taken at the start, applied after the
+    /// stream.
+    seam: [Option<usize>; 2],
+    /// Whether the left and the right boundary were taken at the start.
+    taken: [bool; 2],
+}
+
+/// The edge planes of boundary `b` of `ring`: the last plane of chunk b and the first of
+/// chunk b + 1 (one plane if the ring is one chunk of one plane).
+fn boundary_planes(ring: &[Range<usize>], b: usize) -> [Option<usize>; 2] {
+    let (last, first) = (ring[b].end - 1, ring[(b + 1) % ring.len()].start);
+    [Some(last), (first != last).then_some(first)]
 }
 
 /// Appends `planes` split into at most `parts` chunks of about equal length, each of at least
-/// two planes where `planes` has two (a chunk's edge planes are deferred, its interior fused).
+/// two planes where `planes` has two (a chunk's edge planes wait for its neighbours,
+/// [`EdgeClaims`]; its interior's links are fused into its sweep).
 fn split_planes(planes: Range<usize>, parts: usize, out: &mut Vec<Range<usize>>) {
     let len = planes.len();
     if len == 0 {
@@ -1775,6 +1934,9 @@ fn prefetch_entries<T: Real, E: WallUpdate<T>>(f: SyncPtr<T>, entries: &[E], inp
 
 /// Everything one sweep of one step needs, shared by the threads of the sweep.
 struct StepCtx<'a, T: Real> {
+    /// The chunks of the step, in plane order (see [`EdgeClaims`]).
+    ring: &'a [Range<usize>],
+    claims: &'a EdgeClaims,
     ptr: SyncPtr<T>,
     /// Where the sweeps with the force field store the collision velocity, if anywhere.
     vel: Option<[SyncPtr<T>; 3]>,
@@ -1816,14 +1978,20 @@ impl<T: Real> StepCtx<'_, T> {
         }
     }
 
-    /// Sweep the chunk of planes `planes` and apply the links of its interior planes one
-    /// plane plus one row behind the sweep front, while their inputs are in cache (the
-    /// links of its edge planes read the neighbouring chunks: they are deferred).
-    fn sweep_chunk(&self, planes: Range<usize>) {
+    /// Sweep ring chunk `k` and apply the links of its interior planes one plane plus one
+    /// row behind the sweep front, while their inputs are in cache; the links of its edge
+    /// planes need the neighbouring chunks, and [`EdgeClaims`] decides who applies them:
+    /// this chunk in the same stream if a neighbour is done before it starts (a boundary
+    /// past the periodic seam after the stream), else this chunk or the neighbour at the
+    /// end of the later of the two.
+    fn sweep_chunk(&self, k: usize) {
+        let planes = self.ring[k].clone();
+        let nz = self.plane_links.len() - 1;
+        let own = self.claims.start(self.ring, k, nz);
         let rows = &self.rows[self.plane_rows[planes.start]..self.plane_rows[planes.end]];
-        let links = if planes.len() >= 3 {
+        let links = if own.stream.start < own.stream.end {
             self.table
-                .range(self.plane_links[planes.start + 1]..self.plane_links[planes.end - 1])
+                .range(self.plane_links[own.stream.start]..self.plane_links[own.stream.end])
         } else {
             self.table.range(0..0)
         };
@@ -1911,24 +2079,33 @@ impl<T: Real> StepCtx<'_, T> {
             }
         }
         self.walls(links.range(next..links.len()));
+        for z in own.seam.into_iter().flatten() {
+            self.plane_walls(z);
+        }
+        for b in self
+            .claims
+            .finish(self.ring.len(), k, &own)
+            .into_iter()
+            .flatten()
+        {
+            for z in boundary_planes(self.ring, b).into_iter().flatten() {
+                self.plane_walls(z);
+            }
+        }
     }
 
-    /// Sweep the chunks (in parallel on the current pool unless serial).
-    fn sweep(&self, chunks: &[Range<usize>]) {
-        for_each_index(self.serial, chunks.len(), |c| {
-            self.sweep_chunk(chunks[c].clone())
-        });
+    /// Sweep the ring chunks `order` (in parallel on the current pool unless serial; in
+    /// this order on one thread).
+    fn sweep(&self, order: &[usize]) {
+        for_each_index(self.serial, order.len(), |c| self.sweep_chunk(order[c]));
     }
 
-    /// Apply the links of the planes `planes` (one plane per task).
-    fn deferred(&self, planes: &[usize]) {
-        for_each_index(self.serial, planes.len(), |k| {
-            let z = planes[k];
-            self.walls(
-                self.table
-                    .range(self.plane_links[z]..self.plane_links[z + 1]),
-            );
-        });
+    /// The links of plane `z`.
+    fn plane_walls(&self, z: usize) {
+        self.walls(
+            self.table
+                .range(self.plane_links[z]..self.plane_links[z + 1]),
+        );
     }
 }
 
@@ -1993,7 +2170,7 @@ mod tests {
                 run::<f32>(geom, wall, 1, true);
                 run::<f64>(geom, wall, 1, true);
             }
-            // Several chunks (deferred edge planes) and no mass correction.
+            // Several chunks (edge planes applied by `EdgeClaims`) and no mass correction.
             run::<f32>(geom, WallRule::Bouzidi, 2, true);
             run::<f32>(geom, WallRule::Bouzidi, 1, false);
         }
@@ -2196,7 +2373,10 @@ mod tests {
             for step in 0..4 {
                 plain.step(body);
                 let times = split.step_overlapped(body, PlaneSpan { start, len }, &mut probe);
-                let fits = len + 2 <= nz;
+                // Spans that leave a single plane beside the seam are widened; one that
+                // then leaves fewer than two planes outside falls back to the plain step.
+                let fits =
+                    len + 2 <= nz && no_single_plane_pieces(PlaneSpan { start, len }, nz).is_some();
                 assert_eq!(times.overlapped, threads > 1 && fits, "span {start}+{len}");
                 // One thread: the phases run in sequence when the span fits.
                 if threads == 1 {
@@ -2487,11 +2667,135 @@ mod tests {
         let mut plan = SplitPlan::with_capacity(2);
         plan.plan(PlaneSpan { start: 20, len: 9 }, 24, 2);
         let mut seen = vec![0; 24];
-        for c in plan.held.iter().chain(&plan.rest) {
-            c.clone().for_each(|z| seen[z] += 1);
+        for &k in plan.held.iter().chain(&plan.rest) {
+            plan.ring[k].clone().for_each(|z| seen[z] += 1);
         }
         assert!(seen.iter().all(|&k| k == 1), "{seen:?}");
-        // The held span's outer planes read outside it: never applied in the first phase.
-        assert!(!plan.deferred_held.contains(&20) && !plan.deferred_held.contains(&4));
+        // The held chunks cover the held span, the rest starts after it.
+        let held: Vec<usize> = plan
+            .held
+            .iter()
+            .flat_map(|&k| plan.ring[k].clone())
+            .collect();
+        assert_eq!(held.len(), 9);
+        assert!(held.iter().all(|&z| (z + 24 - 20) % 24 < 9), "{held:?}");
+        assert_eq!(plan.ring[plan.rest[0]].start, 5);
+    }
+
+    /// Applies the links a chunk applies ([`EdgeClaims`]), counting them per plane, and
+    /// checks that a plane's links run only once the chunks holding the planes beside it are
+    /// done (or, for the chunk's own stream, are the chunk itself).
+    fn sweep_claims(
+        ring: &[Range<usize>],
+        claims: &EdgeClaims,
+        k: usize,
+        nz: usize,
+        counts: &[std::sync::atomic::AtomicUsize],
+    ) {
+        use std::sync::atomic::Ordering::SeqCst;
+        let chunk_of = |z: usize| ring.iter().position(|c| c.contains(&z)).unwrap();
+        let ready = |z: usize, own: Option<usize>| {
+            [(z + nz - 1) % nz, z, (z + 1) % nz].iter().all(|&p| {
+                let c = chunk_of(p);
+                Some(c) == own || claims.done[c].load(SeqCst)
+            })
+        };
+        let own = claims.start(ring, k, nz);
+        for z in own.stream.clone() {
+            assert!(ready(z, Some(k)), "plane {z} in the stream of chunk {k}");
+            counts[z].fetch_add(1, SeqCst);
+        }
+        for z in own.seam.into_iter().flatten() {
+            assert!(ready(z, Some(k)), "plane {z} past the seam, chunk {k}");
+            counts[z].fetch_add(1, SeqCst);
+        }
+        for b in claims.finish(ring.len(), k, &own).into_iter().flatten() {
+            for z in boundary_planes(ring, b).into_iter().flatten() {
+                assert!(ready(z, None), "plane {z} of boundary {b}");
+                counts[z].fetch_add(1, SeqCst);
+            }
+        }
+    }
+
+    /// Every plane's links are applied exactly once and only when their inputs are swept,
+    /// whatever the order of the chunks and on two real threads: plain rings of 1 to 20
+    /// chunks, and the split plans of every held span of a short tube (held part, then the
+    /// rest; the held interior's links are all applied after the held part).
+    #[test]
+    fn edge_claims_apply_every_link_plane_once_when_ready() {
+        use std::sync::atomic::{AtomicUsize, Ordering::SeqCst};
+        let check = |ring: &[Range<usize>], nz: usize, phases: &[Vec<usize>], threads: usize| {
+            let claims = EdgeClaims::new(ring.len());
+            claims.reset(ring.len());
+            let counts: Vec<AtomicUsize> = (0..nz).map(|_| AtomicUsize::new(0)).collect();
+            for order in phases {
+                let next = AtomicUsize::new(0);
+                let work = || loop {
+                    let i = next.fetch_add(1, SeqCst);
+                    let Some(&k) = order.get(i) else { break };
+                    sweep_claims(ring, &claims, k, nz, &counts);
+                };
+                std::thread::scope(|s| {
+                    for _ in 1..threads {
+                        s.spawn(work);
+                    }
+                    work();
+                });
+            }
+            let counts: Vec<usize> = counts.iter().map(|c| c.load(SeqCst)).collect();
+            assert!(
+                counts.iter().all(|&c| c == 1),
+                "{ring:?} {phases:?}: {counts:?}"
+            );
+        };
+        for nz in [1, 2, 3, 5, 24, 160] {
+            for parts in [1, 2, 3, 4, 8, 20] {
+                let mut ring = Vec::new();
+                split_planes(0..nz, parts, &mut ring);
+                let n = ring.len();
+                let orders: Vec<Vec<usize>> = vec![
+                    (0..n).collect(),
+                    (0..n).rev().collect(),
+                    (0..n).step_by(2).chain((1..n).step_by(2)).collect(),
+                    (0..n).map(|i| (i + n / 2) % n).collect(),
+                ];
+                for order in &orders {
+                    check(&ring, nz, std::slice::from_ref(order), 1);
+                    for _ in 0..20 {
+                        check(&ring, nz, std::slice::from_ref(order), 2);
+                    }
+                }
+            }
+        }
+        let nz = 12;
+        let mut plan = SplitPlan::with_capacity(2);
+        for start in 0..nz {
+            for len in 2..=nz - 2 {
+                let Some(held) = no_single_plane_pieces(PlaneSpan { start, len }, nz) else {
+                    continue;
+                };
+                // Widened only, by at most a plane on each side, and never past two planes
+                // outside.
+                assert!(held.len + 2 <= nz && held.len <= len + 2);
+                assert!((0..len).all(|i| (start + i + nz - held.start) % nz < held.len));
+                for threads in [1, 2] {
+                    plan.plan(held, nz, threads);
+                    assert!(plan.ring.iter().all(|c| c.len() >= 2), "{:?}", plan.ring);
+                    let phases = [plan.held.clone(), plan.rest.clone()];
+                    check(&plan.ring, nz, &phases, threads);
+                    // After the held part alone, the held interior's links are applied.
+                    let claims = EdgeClaims::new(plan.ring.len());
+                    claims.reset(plan.ring.len());
+                    let counts: Vec<AtomicUsize> = (0..nz).map(|_| AtomicUsize::new(0)).collect();
+                    for &k in &plan.held {
+                        sweep_claims(&plan.ring, &claims, k, nz, &counts);
+                    }
+                    for i in 1..held.len - 1 {
+                        let z = (held.start + i) % nz;
+                        assert_eq!(counts[z].load(SeqCst), 1, "{held:?}: plane {z}");
+                    }
+                }
+            }
+        }
     }
 }
