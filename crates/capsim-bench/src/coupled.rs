@@ -17,7 +17,11 @@
 //! The host only ever slows a block down, and on this shared VM a slow moment can fall on the
 //! fluid's blocks and hide the coupling (session 14: 5.8 % in one run, 23 % in the run before).
 //! So the split step is also compared best block against best block (`share_split_best`),
-//! the statistic the roofline fraction uses since session 12.
+//! the statistic the roofline fraction uses since session 12, and round by round
+//! (`share_split_paired`, session 16): the share 1 − fluid/split of the two blocks of each
+//! round, a fraction of a second apart, whose median and quartiles over the rounds follow
+//! the host's slow phases only where they change within a round. At capsule diameter 32 the
+//! rounds are 27 blocks of 20 steps (until session 15: 9 of 60, the same steps in all).
 
 use capsim_capsule::{CapsuleInTube, CapsuleParams};
 use capsim_lattice::Fluid;
@@ -58,11 +62,20 @@ pub struct CoupledResult {
     pub split_best_ms: f64,
     /// 1 − fluid_best / split_best.
     pub share_split_best: f64,
+    /// Median over the rounds of 1 − fluid / split within the round.
+    pub share_split_paired: f64,
+    /// Lower and upper quartile of the same.
+    pub share_split_paired_quartiles: [f64; 2],
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
+fn median(v: Vec<f64>) -> f64 {
+    quantile(v, 0.5)
+}
+
+/// The value of rank ⌊q·(n − 1) + 1/2⌋ of `v` sorted (the median for q = 1/2 and odd n).
+fn quantile(mut v: Vec<f64>, q: f64) -> f64 {
     v.sort_by(|a, b| a.total_cmp(b));
-    v[v.len() / 2]
+    v[((q * (v.len() - 1) as f64) + 0.5) as usize]
 }
 
 /// Measures one capsule diameter with `threads` threads.
@@ -102,6 +115,12 @@ pub fn measure(resolution: f64, threads: usize, steps: usize, rounds: usize) -> 
     }
     let best = |v: &[f64]| v.iter().copied().fold(f64::INFINITY, f64::min);
     let (fluid_best_ms, split_best_ms) = (best(&tf), best(&ts));
+    let paired: Vec<f64> = tf.iter().zip(&ts).map(|(f, s)| 1.0 - f / s).collect();
+    let share_split_paired_quartiles = [
+        quantile(paired.clone(), 0.25),
+        quantile(paired.clone(), 0.75),
+    ];
+    let share_split_paired = median(paired);
     let (fluid_ms, plain_ms, split_ms) = (median(tf), median(tp), median(ts));
     CoupledResult {
         resolution,
@@ -123,6 +142,8 @@ pub fn measure(resolution: f64, threads: usize, steps: usize, rounds: usize) -> 
         fluid_best_ms,
         split_best_ms,
         share_split_best: 1.0 - fluid_best_ms / split_best_ms,
+        share_split_paired,
+        share_split_paired_quartiles,
     }
 }
 
@@ -132,8 +153,10 @@ pub fn measure_all(threads: &[usize], quick: bool) -> Vec<CoupledResult> {
     if quick {
         return vec![measure(8.0, t, 20, 2)];
     }
-    [(12.0, 600), (16.0, 300), (32.0, 60)]
+    // (diameter, steps per block, rounds): about 0.2 s per block at d0 = 12 and 16; at
+    // d0 = 32 more, shorter rounds (0.06 s blocks) for the paired statistic.
+    [(12.0, 600, 9), (16.0, 300, 9), (32.0, 20, 27)]
         .iter()
-        .map(|&(d, steps)| measure(d, t, steps, 9))
+        .map(|&(d, steps, rounds)| measure(d, t, steps, rounds))
         .collect()
 }

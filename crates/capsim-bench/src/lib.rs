@@ -201,12 +201,15 @@ impl BenchReport {
             s,
             "### Coupled step (capsule scene, f32, rk4-linear; blocks alternated, median and best block)\n"
         );
-        let _ = writeln!(s, "| capsule diameter | markers | lattice | fluid nodes | threads | fluid step alone ms | coupled, plain ms | coupled, split ms | non-fluid share plain | non-fluid share split | fluid alone, best block ms | split, best block ms | non-fluid share split, best blocks |");
-        let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+        let _ = writeln!(s, "| capsule diameter | markers | lattice | fluid nodes | threads | fluid step alone ms | coupled, plain ms | coupled, split ms | non-fluid share plain | non-fluid share split | fluid alone, best block ms | split, best block ms | non-fluid share split, best blocks | non-fluid share split, paired rounds: median (quartiles) |");
+        let _ = writeln!(
+            s,
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+        );
         for c in &self.coupled {
             let _ = writeln!(
                 s,
-                "| {} | {} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.1} % | {:.1} % | {:.2} | {:.2} | {:.1} % |",
+                "| {} | {} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.1} % | {:.1} % | {:.2} | {:.2} | {:.1} % | {:.1} % ({:.1}–{:.1} %) |",
                 c.resolution,
                 c.markers,
                 c.lattice,
@@ -219,7 +222,10 @@ impl BenchReport {
                 100.0 * c.share_split,
                 c.fluid_best_ms,
                 c.split_best_ms,
-                100.0 * c.share_split_best
+                100.0 * c.share_split_best,
+                100.0 * c.share_split_paired,
+                100.0 * c.share_split_paired_quartiles[0],
+                100.0 * c.share_split_paired_quartiles[1]
             );
         }
         let _ = writeln!(s);
