@@ -1670,22 +1670,25 @@ fn no_single_plane_pieces(mut held: PlaneSpan, nz: usize) -> Option<PlaneSpan> {
 /// Who applies the wall links of the chunks' edge planes (session 16). A link of plane z
 /// reads the planes z − 1 … z + 1, so the links of a chunk's first and last plane need its
 /// neighbours' sweeps. The two edge planes of the boundary between ring chunks k and k + 1
-/// (the last plane of k, the first of k + 1) are applied by exactly one of the two chunks,
-/// the first to find the other done ([`EdgeClaims::take_if_done`]):
+/// (the last plane of k, the first of k + 1) are applied once, by whoever takes the boundary
+/// first ([`EdgeClaims::take_if_done`]):
 ///
-/// * at its start, if the neighbour is already done (one thread sweeping the chunks in
-///   turn): the boundary's links join the chunk's own stream, one plane plus one row behind
-///   its sweep front, while their inputs are in cache;
-/// * else at its end, if the neighbour is done by then; else the neighbour, at its end,
-///   finds this chunk done.
+/// * a chunk at its start, if the neighbour across the boundary is already done (one thread
+///   sweeping the chunks in turn): the boundary's links join the chunk's own stream, one
+///   plane plus one row behind its sweep front, while their inputs are in cache;
+/// * else the pass after the part's chunks (`StepCtx::sweep`), on all threads, as every
+///   edge plane was until session 15.
 ///
-/// Each chunk marks itself done (sequentially consistent) before it looks at its
-/// neighbours, so of two chunks that finish together at least one sees the other. Until
-/// session 15 every edge plane waited for a pass after the sweep, with its inputs out of
-/// cache: a split step of the d0 = 32 half tube had 20 such planes, the plain step 8, and a
-/// whole tube R = 40 swept in 20 chunks instead of 4 ran 10 % slower (two threads, three
-/// alternated pairs). The order in which links are applied does not matter (module
-/// `kernel`: no link reads a location a link writes), so the values are the same.
+/// A chunk marks itself done (sequentially consistent) after its own links. Until session 15
+/// every edge plane waited for that pass, with its inputs out of cache: the plain step of the
+/// d0 = 32 half tube had 8 such planes, the split step 20. Measured in one process, two
+/// threads, 40 alternated pairs of blocks against that pass: the fluid step alone 0.023 ms
+/// (d0 = 12) and 0.010 ms (d0 = 16) faster in 31 and 30 pairs of 40. A first version let a
+/// chunk also take a boundary at its end when the neighbour was done by then: it applied
+/// those planes on one thread while the other waited at the end of the part, and made the
+/// split step 0.014–0.022 ms slower at d0 = 12 and 16. The order in which links are applied
+/// does not matter (module `kernel`: no link reads a location a link writes), so the values
+/// are the same.
 #[derive(Debug)]
 struct EdgeClaims {
     /// Per ring chunk: swept, with its own stream's links applied.
@@ -1742,21 +1745,19 @@ impl EdgeClaims {
         OwnLinks {
             stream: lo..hi.max(lo),
             seam: [seam_lo, seam_hi],
-            taken: [left_now, right_now],
         }
     }
 
-    /// At the end of ring chunk `k` (of a ring of `n`), after its own links: marks it done
-    /// (its writes happen before any neighbour's load that sees this) and returns the
-    /// boundaries it takes now.
-    fn finish(&self, n: usize, k: usize, own: &OwnLinks) -> [Option<usize>; 2] {
+    /// Ring chunk `k` is swept, with its own links (its writes happen before any load that
+    /// sees this).
+    fn finish(&self, k: usize) {
         self.done[k].store(true, Ordering::SeqCst);
-        let left = (k + n - 1) % n;
-        let right = (k + 1) % n;
-        [
-            (!own.taken[0] && n > 1 && self.take_if_done(left, left)).then_some(left),
-            (!own.taken[1] && self.take_if_done(right, k)).then_some(k),
-        ]
+    }
+
+    /// In the pass after a part's chunks: whether the caller takes boundary `b` of a ring of
+    /// `n` (both its chunks done, nobody has taken it).
+    fn take_after(&self, n: usize, b: usize) -> bool {
+        self.done[b].load(Ordering::SeqCst) && self.take_if_done((b + 1) % n, b)
     }
 }
 
@@ -1767,8 +1768,6 @@ struct OwnLinks {
     /// Planes past the periodic seam of a boundary taken at the start, applied after the
     /// stream.
     seam: [Option<usize>; 2],
-    /// Whether the left and the right boundary were taken at the start.
-    taken: [bool; 2],
 }
 
 /// The edge planes of boundary `b` of `ring`: the last plane of chunk b and the first of
@@ -2082,22 +2081,23 @@ impl<T: Real> StepCtx<'_, T> {
         for z in own.seam.into_iter().flatten() {
             self.plane_walls(z);
         }
-        for b in self
-            .claims
-            .finish(self.ring.len(), k, &own)
-            .into_iter()
-            .flatten()
-        {
-            for z in boundary_planes(self.ring, b).into_iter().flatten() {
-                self.plane_walls(z);
-            }
-        }
+        self.claims.finish(k);
     }
 
     /// Sweep the ring chunks `order` (in parallel on the current pool unless serial; in
     /// this order on one thread).
+    /// Then the boundaries no chunk took whose two chunks are done, in parallel (see
+    /// [`EdgeClaims`]).
     fn sweep(&self, order: &[usize]) {
         for_each_index(self.serial, order.len(), |c| self.sweep_chunk(order[c]));
+        let n = self.ring.len();
+        for_each_index(self.serial, n, |b| {
+            if self.claims.take_after(n, b) {
+                for z in boundary_planes(self.ring, b).into_iter().flatten() {
+                    self.plane_walls(z);
+                }
+            }
+        });
     }
 
     /// The links of plane `z`.
@@ -2709,10 +2709,29 @@ mod tests {
             assert!(ready(z, Some(k)), "plane {z} past the seam, chunk {k}");
             counts[z].fetch_add(1, SeqCst);
         }
-        for b in claims.finish(ring.len(), k, &own).into_iter().flatten() {
-            for z in boundary_planes(ring, b).into_iter().flatten() {
-                assert!(ready(z, None), "plane {z} of boundary {b}");
-                counts[z].fetch_add(1, SeqCst);
+        claims.finish(k);
+    }
+
+    /// The pass after a part's chunks ([`StepCtx::sweep`]), as [`sweep_claims`] counts.
+    fn sweep_claims_after(
+        ring: &[Range<usize>],
+        claims: &EdgeClaims,
+        nz: usize,
+        counts: &[std::sync::atomic::AtomicUsize],
+    ) {
+        use std::sync::atomic::Ordering::SeqCst;
+        for b in 0..ring.len() {
+            if claims.take_after(ring.len(), b) {
+                for z in boundary_planes(ring, b).into_iter().flatten() {
+                    let chunk_of = |z: usize| ring.iter().position(|c| c.contains(&z)).unwrap();
+                    assert!(
+                        [(z + nz - 1) % nz, z, (z + 1) % nz]
+                            .iter()
+                            .all(|&p| claims.done[chunk_of(p)].load(SeqCst)),
+                        "plane {z} of boundary {b}"
+                    );
+                    counts[z].fetch_add(1, SeqCst);
+                }
             }
         }
     }
@@ -2741,6 +2760,7 @@ mod tests {
                     }
                     work();
                 });
+                sweep_claims_after(ring, &claims, nz, &counts);
             }
             let counts: Vec<usize> = counts.iter().map(|c| c.load(SeqCst)).collect();
             assert!(
@@ -2790,6 +2810,7 @@ mod tests {
                     for &k in &plan.held {
                         sweep_claims(&plan.ring, &claims, k, nz, &counts);
                     }
+                    sweep_claims_after(&plan.ring, &claims, nz, &counts);
                     for i in 1..held.len - 1 {
                         let z = (held.start + i) % nz;
                         assert_eq!(counts[z].load(SeqCst), 1, "{held:?}: plane {z}");
