@@ -179,11 +179,55 @@ impl NodeCache {
     /// Sets the `need` bits of the support of every marker (serial: 16 rows of a few bits
     /// per marker, cheaper than any hand-off); false if a support node is not in the box.
     fn mark(&mut self, kernel: Kernel, geom: &Geometry, positions: &[Vec3]) -> bool {
+        self.mark_with(kernel, geom, positions, true)
+    }
+
+    /// [`NodeCache::mark`], with or without the fast path for supports wholly in the box
+    /// (`fast`; false only in the test that compares the two).
+    #[inline(always)]
+    fn mark_with(
+        &mut self,
+        kernel: Kernel,
+        geom: &Geometry,
+        positions: &[Vec3],
+        fast: bool,
+    ) -> bool {
         let (ey, words) = (self.frame.extent[1], self.words);
         let width = kernel.support();
+        let all = (1u64 << width) - 1;
         self.need.iter_mut().for_each(|w| *w = 0);
         for &p in positions {
-            let Some(l) = self.frame.support(geom, first(kernel, p), width) else {
+            let f = first(kernel, p);
+            // Almost every marker: the whole support in the box, rows of `width` bits from
+            // the first box coordinates (the bits the loop below sets, test
+            // `marking_fast_path_is_the_general_one`; session 16).
+            if let Some([lx, ly, lz]) = self.frame.support_start(geom, f, width).filter(|_| fast) {
+                let (word, shift) = (lx / 64, lx % 64);
+                let low = all << shift;
+                let first = (ly + ey * lz) * words + word;
+                let need = &mut self.need[..];
+                if shift + width <= 64 {
+                    // The row's bits in one word: `width` rows of `width` planes (the
+                    // kernels are 4, 3 and 2 nodes wide).
+                    debug_assert!((2..=4).contains(&width));
+                    match width {
+                        4 => or_rows::<4>(need, first, ey * words, words, low),
+                        3 => or_rows::<3>(need, first, ey * words, words, low),
+                        _ => or_rows::<2>(need, first, ey * words, words, low),
+                    }
+                } else {
+                    let high = all >> (64 - shift);
+                    for k in 0..width {
+                        for j in 0..width {
+                            let w = first + (ey * k + j) * words;
+                            need[w] |= low;
+                            need[w + 1] |= high;
+                        }
+                    }
+                }
+                continue;
+            }
+            let Some(l) = self.frame.support(geom, f, width) else {
                 return false;
             };
             // The valid x of a support are consecutive (x is bounded, never periodic).
@@ -909,6 +953,21 @@ impl NodeCache {
     }
 }
 
+/// ORs `bits` into word `first + k·plane + j·row` of `need` for k, j < W: the marking of a
+/// support of width W wholly in the box whose row bits lie in one word.
+#[inline(always)]
+fn or_rows<const W: usize>(need: &mut [u64], first: usize, plane: usize, row: usize, bits: u64) {
+    assert!(
+        first + (W - 1) * (plane + row) < need.len(),
+        "support in the box"
+    );
+    for k in 0..W {
+        for j in 0..W {
+            need[first + k * plane + j * row] |= bits;
+        }
+    }
+}
+
 /// Sum of two per-chunk reports (the node count is set once by the caller).
 fn add_reports(a: InterpolationReport, b: InterpolationReport) -> InterpolationReport {
     InterpolationReport {
@@ -1019,6 +1078,61 @@ mod tests {
     use super::*;
     use crate::interpolate::FluidVelocity;
     use capsim_lattice::{Fluid, FluidConfig};
+
+    /// The marking's fast path sets the bits of the node-by-node loop, for markers anywhere
+    /// in a tube (against its wall, across the periodic seam, in a box that wraps it) and in
+    /// a channel (periodic y).
+    #[test]
+    fn marking_fast_path_is_the_general_one() {
+        let tube = Geometry::tube(9.0, [0.31, 0.27], 12).unwrap();
+        let channel = Geometry::channel(10, 8, 12, [0.0; 3], [0.0; 3]).unwrap();
+        // (lattice, centre, half-widths of the cloud): the tube's cloud reaches its wall and
+        // beyond, the channel's its walls; both cross the periodic seam in z.
+        for (geom, centre, half) in [
+            (&tube, [9.5, 9.5, 6.0], [9.5, 9.5, 8.0]),
+            (&channel, [5.5, 4.0, 6.0], [5.5, 6.0, 8.0]),
+        ] {
+            let mut state = 12345u64;
+            let mut next = || {
+                state = state
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+            };
+            let (mut fast, mut general) = (0, 0);
+            for round in 0..20 {
+                // Every other round a small cloud, whose box does not span the period.
+                let scale = if round % 2 == 0 { 1.0 } else { 0.3 };
+                let positions: Vec<Vec3> = (0..200)
+                    .map(|_| {
+                        let c = |a: usize, r: f64| centre[a] + scale * half[a] * r;
+                        Vec3::new(c(0, next()), c(1, next()), c(2, next()) + round as f64)
+                    })
+                    .collect();
+                for kernel in [Kernel::Peskin4, Kernel::Roma3, Kernel::Hat2] {
+                    let mut a = NodeCache::default();
+                    a.rebuild(kernel, geom, &positions);
+                    for &p in &positions {
+                        match a
+                            .frame
+                            .support_start(geom, first(kernel, p), kernel.support())
+                        {
+                            Some(_) => fast += 1,
+                            None => general += 1,
+                        }
+                    }
+                    let mut b = a.clone();
+                    assert_eq!(
+                        a.mark_with(kernel, geom, &positions, true),
+                        b.mark_with(kernel, geom, &positions, false)
+                    );
+                    assert_eq!(a.need, b.need, "round {round} {kernel:?}");
+                    assert!(a.need.iter().any(|&w| w != 0));
+                }
+            }
+            assert!(fast > 1000 && general > 1000, "{fast} {general}");
+        }
+    }
 
     /// The AVX2 row sums give the plain rows' acc, dacc, solid and near_wall bit for bit, for
     /// markers in the bulk and against the wall of a tube (solid support nodes), after a few

@@ -186,8 +186,26 @@ impl Frame {
         f: [i64; 3],
         width: usize,
     ) -> Option<[[usize; MAX_SUPPORT]; 3]> {
-        let (size, periodic) = axes(geom);
+        let Some(l0) = self.support_start(geom, f, width) else {
+            return self.support_general(geom, f, width);
+        };
         let mut l = [[OUTSIDE; MAX_SUPPORT]; 3];
+        for a in 0..3 {
+            for (i, li) in l[a].iter_mut().take(width).enumerate() {
+                *li = l0[a] + i;
+            }
+        }
+        Some(l)
+    }
+
+    /// The first box coordinate per axis of the support of [`Frame::support`] when every
+    /// axis takes its fast path (the support's box coordinates are then `l0 + i`, all of
+    /// them in the lattice and in the box, i < `width`); `None` when an axis needs the
+    /// general loop.
+    #[inline(always)]
+    pub fn support_start(&self, geom: &Geometry, f: [i64; 3], width: usize) -> Option<[usize; 3]> {
+        let (size, periodic) = axes(geom);
+        let mut l = [0usize; 3];
         for a in 0..3 {
             let n = size[a] as i64;
             // The first lattice coordinate (wrapped on a periodic axis, without a division
@@ -197,7 +215,7 @@ impl Frame {
             } else if periodic[a] {
                 f[a].rem_euclid(n)
             } else {
-                return self.support_general(geom, f, width);
+                return None;
             };
             let (o, e) = (self.origin[a] as i64, self.extent[a] as i64);
             let w = width as i64;
@@ -206,14 +224,12 @@ impl Frame {
             } else if c0 + w <= o {
                 c0 + n - o
             } else {
-                return self.support_general(geom, f, width);
+                return None;
             };
             if c0 + w > n || l0 + w > e {
-                return self.support_general(geom, f, width);
+                return None;
             }
-            for (i, li) in l[a].iter_mut().take(width).enumerate() {
-                *li = l0 as usize + i;
-            }
+            l[a] = l0 as usize;
         }
         Some(l)
     }
