@@ -2179,6 +2179,44 @@ mod tests {
         assert!(matches!(WallTables::new(cli, false), WallTables::Wide(_)));
     }
 
+    /// The plain step gives the same populations bit for bit on 1 thread (one chunk, its
+    /// edge links after the sweep), 2 and 3 threads (4 and 6 chunks, edges taken into the
+    /// chunks' streams or after them, whichever rayon's order allows), over both parities,
+    /// a half tube (mirror links) and a whole one, with a force field and Bouzidi walls.
+    #[test]
+    fn plain_steps_are_bit_identical_across_chunkings() {
+        let whole = Geometry::tube(7.3, [0.31, 0.27], 14).unwrap();
+        let half = Geometry::tube(7.0, [0.0, 0.0], 14)
+            .unwrap()
+            .mirrored_y()
+            .unwrap();
+        for geom in [&whole, &half] {
+            let run = |threads: usize| {
+                let config = FluidConfig {
+                    tau: 0.8,
+                    threads,
+                    ..Default::default()
+                };
+                let mut f = Fluid::<f32>::new(geom.clone(), config).unwrap();
+                f.set_equilibrium(|x, y, z| {
+                    [1e-3 * (x as f64 - 7.0), 2e-4 * z as f64, 1e-3 * y as f64]
+                });
+                local_force(&mut f, |z| (2..9).contains(&z));
+                for _ in 0..7 {
+                    f.step([0.0, 0.0, 2e-5]);
+                }
+                f.population_storage()
+                    .0
+                    .iter()
+                    .map(|v| v.to_bits())
+                    .collect::<Vec<_>>()
+            };
+            let one = run(1);
+            assert_eq!(one, run(2));
+            assert_eq!(one, run(3));
+        }
+    }
+
     /// A force field that is non-zero only in the planes where `inside(z)` (a capsule's
     /// support).
     fn local_force<T: Real>(fluid: &mut Fluid<T>, inside: impl Fn(usize) -> bool) {
