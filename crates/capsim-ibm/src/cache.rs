@@ -208,12 +208,18 @@ impl NodeCache {
                 let need = &mut self.need[..];
                 if shift + width <= 64 {
                     // The row's bits in one word: `width` rows of `width` planes (the
-                    // kernels are 4, 3 and 2 nodes wide).
-                    debug_assert!((2..=4).contains(&width));
+                    // kernels are 4, 3 and 2 nodes wide; the loop covers any other).
                     match width {
                         4 => or_rows::<4>(need, first, ey * words, words, low),
                         3 => or_rows::<3>(need, first, ey * words, words, low),
-                        _ => or_rows::<2>(need, first, ey * words, words, low),
+                        2 => or_rows::<2>(need, first, ey * words, words, low),
+                        _ => {
+                            for k in 0..width {
+                                for j in 0..width {
+                                    need[first + (ey * k + j) * words] |= low;
+                                }
+                            }
+                        }
                     }
                 } else {
                     let high = all >> (64 - shift);

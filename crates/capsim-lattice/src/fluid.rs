@@ -1664,7 +1664,8 @@ fn no_single_plane_pieces(mut held: PlaneSpan, nz: usize) -> Option<PlaneSpan> {
             return None;
         }
     }
-    Some(held)
+    // Not reached: each side widens at most once, so the loop returns within 3 rounds.
+    None
 }
 
 /// Who applies the wall links of the chunks' edge planes (session 16). A link of plane z
@@ -1981,8 +1982,8 @@ impl<T: Real> StepCtx<'_, T> {
     /// row behind the sweep front, while their inputs are in cache; the links of its edge
     /// planes need the neighbouring chunks, and [`EdgeClaims`] decides who applies them:
     /// this chunk in the same stream if a neighbour is done before it starts (a boundary
-    /// past the periodic seam after the stream), else this chunk or the neighbour at the
-    /// end of the later of the two.
+    /// past the periodic seam after the stream), else the pass after the part's chunks
+    /// ([`StepCtx::sweep`]).
     fn sweep_chunk(&self, k: usize) {
         let planes = self.ring[k].clone();
         let nz = self.plane_links.len() - 1;

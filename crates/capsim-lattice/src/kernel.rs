@@ -43,12 +43,12 @@
 //! m + c_i, at most one plane away. The sweep works in chunks of whole z-planes; the tables
 //! are in node order, so a chunk's links are one contiguous range. A chunk applies the links
 //! of its interior planes one plane plus one row behind its sweep front, while those values
-//! are still in cache; the links of its two edge planes read the neighbouring chunks, and
-//! whichever of two neighbouring chunks finds the other done applies their shared edges
-//! (`fluid::EdgeClaims`, session 16: in its own stream if the other finished before it
-//! started; until then they waited for a pass after the sweep). Nothing the sweep reads is
-//! written by a wall update (the targets are the natural slot of m, read only by the solid
-//! node m − c_i, or a solid node's slot). Because chunks are plane ranges, a step can also be split by planes
+//! are still in cache; the links of its two edge planes read the neighbouring chunks. A
+//! chunk whose neighbour is done when it starts takes their shared edge planes into its own
+//! stream; the others wait for a short pass after the sweep (`fluid::EdgeClaims`; until
+//! session 16 every edge plane did). Nothing the sweep reads is written by a wall update
+//! (the targets are the natural slot of m, read only by the solid node m − c_i, or a solid
+//! node's slot). Because chunks are plane ranges, a step can also be split by planes
 //! (`Fluid::step_overlapped`): the planes around a capsule first, the others beside the
 //! coupling.
 
