@@ -2161,11 +2161,7 @@ mod tests {
                 T::NAME
             );
         }
-        let whole = Geometry::tube(7.3, [0.31, 0.27], 12).unwrap();
-        let half = Geometry::tube(7.0, [0.0, 0.0], 12)
-            .unwrap()
-            .mirrored_y()
-            .unwrap();
+        let [whole, half] = whole_and_half_tube(12);
         for geom in [&whole, &half] {
             for wall in [WallRule::Bouzidi, WallRule::Halfway, WallRule::BouzidiPlain] {
                 run::<f32>(geom, wall, 1, true);
@@ -2180,18 +2176,24 @@ mod tests {
         assert!(matches!(WallTables::new(cli, false), WallTables::Wide(_)));
     }
 
+    /// A whole tube off the lattice's axes and a half tube by mirror symmetry (mirror links),
+    /// `nz` planes long.
+    fn whole_and_half_tube(nz: usize) -> [Geometry; 2] {
+        let whole = Geometry::tube(7.3, [0.31, 0.27], nz).unwrap();
+        let half = Geometry::tube(7.0, [0.0, 0.0], nz)
+            .unwrap()
+            .mirrored_y()
+            .unwrap();
+        [whole, half]
+    }
+
     /// The plain step gives the same populations bit for bit on 1 thread (one chunk, its
     /// edge links after the sweep), 2 and 3 threads (4 and 6 chunks, edges taken into the
     /// chunks' streams or after them, whichever rayon's order allows), over both parities,
     /// a half tube (mirror links) and a whole one, with a force field and Bouzidi walls.
     #[test]
     fn plain_steps_are_bit_identical_across_chunkings() {
-        let whole = Geometry::tube(7.3, [0.31, 0.27], 14).unwrap();
-        let half = Geometry::tube(7.0, [0.0, 0.0], 14)
-            .unwrap()
-            .mirrored_y()
-            .unwrap();
-        for geom in [&whole, &half] {
+        for geom in &whole_and_half_tube(14) {
             let run = |threads: usize| {
                 let config = FluidConfig {
                     tau: 0.8,
