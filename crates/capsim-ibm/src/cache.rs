@@ -183,7 +183,8 @@ impl NodeCache {
     }
 
     /// [`NodeCache::mark`], with or without the fast path for supports wholly in the box
-    /// (`fast`; false only in the test that compares the two).
+    /// (`fast`; false, the node-by-node coordinates of `Frame::support_general` for every
+    /// marker, only in the test that compares the two).
     #[inline(always)]
     fn mark_with(
         &mut self,
@@ -233,7 +234,13 @@ impl NodeCache {
                 }
                 continue;
             }
-            let Some(l) = self.frame.support(geom, f, width) else {
+            // Without `fast`, the node-by-node coordinates too (the test's reference).
+            let l = if fast {
+                self.frame.support(geom, f, width)
+            } else {
+                self.frame.support_general(geom, f, width)
+            };
+            let Some(l) = l else {
                 return false;
             };
             // The valid x of a support are consecutive (x is bounded, never periodic).

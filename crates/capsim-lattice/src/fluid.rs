@@ -1558,8 +1558,6 @@ struct SplitPlan {
     /// tube (so that one thread sweeping them in turn finds each chunk's left neighbour
     /// done and takes that edge into its own stream).
     rest: Vec<usize>,
-    /// The chunks before sorting, with whether each is held.
-    parts: Vec<(Range<usize>, bool)>,
 }
 
 impl SplitPlan {
@@ -1570,7 +1568,6 @@ impl SplitPlan {
             ring: Vec::with_capacity(n),
             held: Vec::with_capacity(n),
             rest: Vec::with_capacity(n),
-            parts: Vec::with_capacity(n),
         }
     }
 
@@ -1583,7 +1580,6 @@ impl SplitPlan {
         self.ring.clear();
         self.held.clear();
         self.rest.clear();
-        self.parts.clear();
         let pieces = |start: usize, len: usize| -> [Range<usize>; 2] {
             if start + len <= nz {
                 [start..start + len, 0..0]
@@ -1598,7 +1594,6 @@ impl SplitPlan {
         for p in hp.iter().filter(|p| !p.is_empty()) {
             split_planes(p.clone(), (threads * p.len()).div_ceil(ht), &mut self.ring);
         }
-        let held_chunks = self.ring.len();
         // One thread: one chunk per piece.
         let rest_parts = if threads == 1 { 1 } else { 4 * threads };
         for p in rp.iter().filter(|p| !p.is_empty()) {
@@ -1609,21 +1604,9 @@ impl SplitPlan {
             );
         }
         debug_assert!(self.ring.iter().all(|c| c.len() >= 2), "{:?}", self.ring);
-        self.parts.extend(
-            self.ring
-                .drain(..)
-                .enumerate()
-                .map(|(k, c)| (c, k < held_chunks)),
-        );
-        // Sorted by first plane (insertion sort: a few dozen chunks, no allocation).
-        for k in 1..self.parts.len() {
-            let mut j = k;
-            while j > 0 && self.parts[j - 1].0.start > self.parts[j].0.start {
-                self.parts.swap(j - 1, j);
-                j -= 1;
-            }
-        }
-        self.ring.extend(self.parts.iter().map(|(c, _)| c.clone()));
+        // In plane order (an unstable sort of a slice allocates nothing).
+        self.ring.sort_unstable_by_key(|c| c.start);
+        let in_held = |z: usize| (z + nz - held.start) % nz < held.len;
         let after_held = (held.start + held.len) % nz;
         let first_rest = self
             .ring
@@ -1633,7 +1616,7 @@ impl SplitPlan {
         let n = self.ring.len();
         for i in 0..n {
             let k = (first_rest + i) % n;
-            if self.parts[k].1 {
+            if in_held(self.ring[k].start) {
                 self.held.push(k);
             } else {
                 self.rest.push(k);
@@ -2734,13 +2717,7 @@ mod tests {
         counts: &[std::sync::atomic::AtomicUsize],
     ) {
         use std::sync::atomic::Ordering::SeqCst;
-        let chunk_of = |z: usize| ring.iter().position(|c| c.contains(&z)).unwrap();
-        let ready = |z: usize, own: Option<usize>| {
-            [(z + nz - 1) % nz, z, (z + 1) % nz].iter().all(|&p| {
-                let c = chunk_of(p);
-                Some(c) == own || claims.done[c].load(SeqCst)
-            })
-        };
+        let ready = |z: usize, own: Option<usize>| links_ready(ring, claims, nz, z, own);
         let own = claims.start(ring, k, nz);
         for z in own.stream.clone() {
             assert!(ready(z, Some(k)), "plane {z} in the stream of chunk {k}");
@@ -2751,6 +2728,22 @@ mod tests {
             counts[z].fetch_add(1, SeqCst);
         }
         claims.finish(k);
+    }
+
+    /// Whether the links of plane `z` may run: the chunks holding planes z − 1, z, z + 1 are
+    /// done, or are chunk `own` (whose stream runs behind its sweep front).
+    fn links_ready(
+        ring: &[Range<usize>],
+        claims: &EdgeClaims,
+        nz: usize,
+        z: usize,
+        own: Option<usize>,
+    ) -> bool {
+        let chunk_of = |z: usize| ring.iter().position(|c| c.contains(&z)).unwrap();
+        [(z + nz - 1) % nz, z, (z + 1) % nz].iter().all(|&p| {
+            let c = chunk_of(p);
+            Some(c) == own || claims.done[c].load(std::sync::atomic::Ordering::SeqCst)
+        })
     }
 
     /// The pass after a part's chunks ([`StepCtx::sweep`]), as [`sweep_claims`] counts.
@@ -2764,11 +2757,8 @@ mod tests {
         for b in 0..ring.len() {
             if claims.take_after(ring.len(), b) {
                 for z in boundary_planes(ring, b).into_iter().flatten() {
-                    let chunk_of = |z: usize| ring.iter().position(|c| c.contains(&z)).unwrap();
                     assert!(
-                        [(z + nz - 1) % nz, z, (z + 1) % nz]
-                            .iter()
-                            .all(|&p| claims.done[chunk_of(p)].load(SeqCst)),
+                        links_ready(ring, claims, nz, z, None),
                         "plane {z} of boundary {b}"
                     );
                     counts[z].fetch_add(1, SeqCst);
