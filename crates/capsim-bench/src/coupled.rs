@@ -4,14 +4,23 @@
 //! For each capsule diameter the default tube scene (r0/R = 0.45, f32, rk4-linear, steady
 //! flow) is built once; then, in alternating blocks of the same number of steps:
 //!
-//! * `fluid`: a fluid of the same geometry, τ, wall rule and threads with a per-node force
-//!   field (the kernel variant the capsule's fluid runs), stepped alone;
+//! * `fluid`: a fluid of the same geometry, τ, wall rule and threads without a force field,
+//!   stepped alone: the tube flow without the capsule (the axial-force kernel a fluid-only
+//!   tube runs). The reference of the non-fluid share since session 17.
+//! * `fluid_field`: the same with a per-node force field (zero) on every plane, the kernel
+//!   variant the plain step runs everywhere. Until session 16 this was the share's
+//!   reference; but the split step reads the field only in its held planes, so that
+//!   reference charged the fluid with 13–24 % of force-field work the coupled step does not
+//!   do (session 17, docs/performance.md) and understated the share by 9–16 points.
+//! * `split_nop`: a fluid with a force field, stepped as the split step steps it (the
+//!   capsule's held planes with the field, then the others without) with no coupling work:
+//!   the cost of the split and of the held planes' force field alone.
 //! * `plain`: the capsule scene with the plain step order (fluid step, then the coupling);
 //! * `split`: the capsule scene with the split step (the coupling beside the sweep of the
 //!   planes away from the capsule).
 //!
 //! Each variant's time per step is the median over the rounds. The non-fluid share is
-//! 1 − fluid / coupled: the fraction of the coupled step that the fluid step alone would
+//! 1 − fluid / coupled: the fraction of the coupled step that the tube flow alone would
 //! not take. Both capsule variants give the same values bit for bit.
 //!
 //! The host only ever slows a block down, and on this shared VM a slow moment can fall on the
@@ -24,7 +33,7 @@
 //! rounds are 27 blocks of 20 steps (until session 15: 9 of 60, the same steps in all).
 
 use capsim_capsule::{CapsuleInTube, CapsuleParams};
-use capsim_lattice::Fluid;
+use capsim_lattice::{Fluid, Overlap};
 use serde::Serialize;
 use std::time::Instant;
 
@@ -46,8 +55,14 @@ pub struct CoupledResult {
     pub steps_per_block: usize,
     /// Rounds (blocks per variant).
     pub rounds: usize,
-    /// Fluid step alone (force-field kernel), ms.
+    /// Fluid step alone, without a force field (the tube flow without the capsule), ms.
     pub fluid_ms: f64,
+    /// Fluid step alone with a (zero) force field on every plane, ms: the share's reference
+    /// until session 16.
+    pub fluid_field_ms: f64,
+    /// The split step's sweeps without coupling work (held planes with a force field, the
+    /// others without), ms.
+    pub split_nop_ms: f64,
     /// Coupled step, plain order, ms.
     pub plain_ms: f64,
     /// Coupled step, split, ms.
@@ -66,6 +81,23 @@ pub struct CoupledResult {
     pub share_split_paired: f64,
     /// Lower and upper quartile of the same.
     pub share_split_paired_quartiles: [f64; 2],
+    /// Median over the rounds of 1 − fluid_field / split: the share against the reference
+    /// of sessions 12–16 (for comparison with their figures).
+    pub share_split_paired_field_reference: f64,
+    /// Median over the rounds of split_nop − fluid, ms: what the split and the held
+    /// planes' force field cost the step without any coupling work.
+    pub split_structure_ms: f64,
+    /// Median over the rounds of split − split_nop, ms: what the coupling work (beside the
+    /// sweep) costs the step.
+    pub coupling_cost_ms: f64,
+}
+
+/// Work that does nothing: a split step's sweeps alone.
+struct NoWork;
+
+impl Overlap<f32> for NoWork {
+    fn after_held(&mut self, _: &Fluid<f32>) {}
+    fn concurrent(&mut self, _: &Fluid<f32>, _: Option<&mut [Vec<f32>; 3]>) {}
 }
 
 fn median(v: Vec<f64>) -> f64 {
@@ -87,16 +119,31 @@ pub fn measure(resolution: f64, threads: usize, steps: usize, rounds: usize) -> 
         ..Default::default()
     })
     .expect("the default scene builds");
-    let mut fluid =
-        Fluid::<f32>::new(sim.fluid().geometry().clone(), *sim.fluid().config()).expect("fluid");
-    fluid.enable_force_field();
+    let new_fluid =
+        || Fluid::<f32>::new(sim.fluid().geometry().clone(), *sim.fluid().config()).expect("fluid");
+    let mut fluid = new_fluid();
+    let mut fluid_field = new_fluid();
+    fluid_field.enable_force_field();
+    let mut split_nop = new_fluid();
+    split_nop.enable_force_field();
     let force = [0.0, 0.0, sim.units().body_force];
+    // The split step without coupling, over the planes the capsule's split step holds now
+    // (the capsule moves a few planes during the run).
+    let step_nop = |f: &mut Fluid<f32>, sim: &CapsuleInTube<f32>| match sim.held_planes() {
+        Some(held) => {
+            f.step_overlapped(force, held, &mut NoWork);
+        }
+        None => f.step(force),
+    };
     // Warm-up: page faults, the cache box, the spreading plans.
     for _ in 0..10 {
         sim.step().expect("coupled step");
         fluid.step(force);
+        fluid_field.step(force);
+        step_nop(&mut split_nop, &sim);
     }
-    let (mut tf, mut tp, mut ts) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut tf, mut tff, mut tn, mut tp, mut ts) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let per_step = |t: Instant| 1e3 * t.elapsed().as_secs_f64() / steps as f64;
     for _ in 0..rounds {
         let t = Instant::now();
@@ -104,6 +151,16 @@ pub fn measure(resolution: f64, threads: usize, steps: usize, rounds: usize) -> 
             fluid.step(force);
         }
         tf.push(per_step(t));
+        let t = Instant::now();
+        for _ in 0..steps {
+            fluid_field.step(force);
+        }
+        tff.push(per_step(t));
+        let t = Instant::now();
+        for _ in 0..steps {
+            step_nop(&mut split_nop, &sim);
+        }
+        tn.push(per_step(t));
         for (split, out) in [(false, &mut tp), (true, &mut ts)] {
             sim.set_overlap(split);
             let t = Instant::now();
@@ -115,13 +172,22 @@ pub fn measure(resolution: f64, threads: usize, steps: usize, rounds: usize) -> 
     }
     let best = |v: &[f64]| v.iter().copied().fold(f64::INFINITY, f64::min);
     let (fluid_best_ms, split_best_ms) = (best(&tf), best(&ts));
-    let paired: Vec<f64> = tf.iter().zip(&ts).map(|(f, s)| 1.0 - f / s).collect();
+    let paired = |a: &[f64], b: &[f64], f: fn(f64, f64) -> f64| -> Vec<f64> {
+        a.iter().zip(b).map(|(&x, &y)| f(x, y)).collect()
+    };
+    let share = |x: f64, y: f64| 1.0 - x / y;
+    let diff = |x: f64, y: f64| y - x;
+    let shares = paired(&tf, &ts, share);
     let share_split_paired_quartiles = [
-        quantile(paired.clone(), 0.25),
-        quantile(paired.clone(), 0.75),
+        quantile(shares.clone(), 0.25),
+        quantile(shares.clone(), 0.75),
     ];
-    let share_split_paired = median(paired);
-    let (fluid_ms, plain_ms, split_ms) = (median(tf), median(tp), median(ts));
+    let share_split_paired = median(shares);
+    let share_split_paired_field_reference = median(paired(&tff, &ts, share));
+    let split_structure_ms = median(paired(&tf, &tn, diff));
+    let coupling_cost_ms = median(paired(&tn, &ts, diff));
+    let (fluid_ms, fluid_field_ms, split_nop_ms, plain_ms, split_ms) =
+        (median(tf), median(tff), median(tn), median(tp), median(ts));
     CoupledResult {
         resolution,
         markers: sim.positions().len(),
@@ -135,6 +201,8 @@ pub fn measure(resolution: f64, threads: usize, steps: usize, rounds: usize) -> 
         steps_per_block: steps,
         rounds,
         fluid_ms,
+        fluid_field_ms,
+        split_nop_ms,
         plain_ms,
         split_ms,
         share_plain: 1.0 - fluid_ms / plain_ms,
@@ -144,6 +212,9 @@ pub fn measure(resolution: f64, threads: usize, steps: usize, rounds: usize) -> 
         share_split_best: 1.0 - fluid_best_ms / split_best_ms,
         share_split_paired,
         share_split_paired_quartiles,
+        share_split_paired_field_reference,
+        split_structure_ms,
+        coupling_cost_ms,
     }
 }
 

@@ -131,7 +131,7 @@ pub fn run_bench(opts: &BenchOptions) -> BenchReport {
             "bytes_per_update = 2·19·sizeof(T) (in-place AA pattern: each population read and written once); wall-link passes are extra and included in the timing.".into(),
             "roofline_fraction = best-block MLUPS / (best-trial triad bandwidth incl. write-allocate / bytes_per_update), both measured in this run, both the best of 2 s of windows of about 30-55 ms (lattice blocks of >= 40 ms, STREAM trials of 1 GiB: STREAM's own statistic, the best trial); roofline_fraction_mean uses the mean MLUPS of the whole timing instead.".into(),
             "The machine is a shared VM: repeats vary by ±20-30 %; compare rows of one run only.".into(),
-            "Coupled rows: non-fluid share = 1 − (fluid step alone)/(coupled step), the fluid alone on the same lattice with a force field, blocks of the three variants alternated; the median over the rounds, and for the split step also best block against best block (the host only slows blocks down, and a slow moment on the fluid's blocks hides the coupling in the medians).".into(),
+            "Coupled rows: non-fluid share = 1 − (fluid step alone)/(coupled step), the fluid alone on the same lattice without a force field (the tube flow without the capsule; until session 16 the reference had a force field on every plane, which the split step reads only in its held planes), blocks of the five variants alternated; the median over the rounds, and for the split step also best block against best block (the host only slows blocks down, and a slow moment on the fluid's blocks hides the coupling in the medians). The last two columns split the split step's extra time into the split's sweeps with the held planes' force field (no coupling work) and the coupling beside the sweep.".into(),
         ],
     }
 }
@@ -164,7 +164,7 @@ impl BenchReport {
         let _ = writeln!(s, "| case | fluid nodes | wall links | precision | threads | variant | SIMD | MLUPS mean | MLUPS best block | bytes/update | bandwidth limit MLUPS | roofline fraction (best) | roofline fraction (mean) | memory/box node B |");
         let _ = writeln!(
             s,
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
         );
         for l in &self.lattice {
             let _ = writeln!(
@@ -201,21 +201,23 @@ impl BenchReport {
             s,
             "### Coupled step (capsule scene, f32, rk4-linear; blocks alternated, median and best block)\n"
         );
-        let _ = writeln!(s, "| capsule diameter | markers | lattice | fluid nodes | threads | fluid step alone ms | coupled, plain ms | coupled, split ms | non-fluid share plain | non-fluid share split | fluid alone, best block ms | split, best block ms | non-fluid share split, best blocks | non-fluid share split, paired rounds: median (quartiles) |");
+        let _ = writeln!(s, "| capsule diameter | markers | lattice | fluid nodes | threads | fluid step alone (no force field) ms | fluid with a force field everywhere ms | split sweeps without coupling ms | coupled, plain ms | coupled, split ms | non-fluid share plain | non-fluid share split | fluid alone, best block ms | split, best block ms | non-fluid share split, best blocks | non-fluid share split, paired rounds: median (quartiles) | the same against the field-everywhere reference of sessions 12–16 | split structure and held planes' field, paired ms | coupling beside the sweep, paired ms |");
         let _ = writeln!(
             s,
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
         );
         for c in &self.coupled {
             let _ = writeln!(
                 s,
-                "| {} | {} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.1} % | {:.1} % | {:.2} | {:.2} | {:.1} % | {:.1} % ({:.1}–{:.1} %) |",
+                "| {} | {} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.1} % | {:.1} % | {:.2} | {:.2} | {:.1} % | {:.1} % ({:.1}–{:.1} %) | {:.1} % | {:.3} | {:.3} |",
                 c.resolution,
                 c.markers,
                 c.lattice,
                 c.fluid_nodes,
                 c.threads,
                 c.fluid_ms,
+                c.fluid_field_ms,
+                c.split_nop_ms,
                 c.plain_ms,
                 c.split_ms,
                 100.0 * c.share_plain,
@@ -225,7 +227,10 @@ impl BenchReport {
                 100.0 * c.share_split_best,
                 100.0 * c.share_split_paired,
                 100.0 * c.share_split_paired_quartiles[0],
-                100.0 * c.share_split_paired_quartiles[1]
+                100.0 * c.share_split_paired_quartiles[1],
+                100.0 * c.share_split_paired_field_reference,
+                c.split_structure_ms,
+                c.coupling_cost_ms
             );
         }
         let _ = writeln!(s);

@@ -706,6 +706,16 @@ impl<T: Real> Overlap<T> for SplitCoupling<'_, '_> {
     }
 }
 
+/// The held planes of a split step for a kernel support `(first, count)` of `nz` planes:
+/// the support plus one plane on each side (a node's populations come from at most one
+/// plane away), wrapped into `0..nz`.
+fn held_span((first, count): (usize, usize), nz: usize) -> PlaneSpan {
+    PlaneSpan {
+        start: (first + nz - 1) % nz,
+        len: count + 2,
+    }
+}
+
 /// What a step's bookkeeping needs from the final marker positions X^{n+1}: the largest
 /// marker displacement over the step beyond the divergence limit (the speed check) and the
 /// centroid (the migration tracking), and the next step's held planes. A split step computes
@@ -1624,6 +1634,15 @@ impl<T: Real> CapsuleInTube<T> {
         self.overlap = on;
     }
 
+    /// The planes a split step from the current positions holds: the kernel support of the
+    /// markers plus one plane on each side (`None` where the support spans the whole tube).
+    /// The per-node force field is zero outside them. For comparisons such as `capsim
+    /// bench`'s split step without coupling.
+    pub fn held_planes(&self) -> Option<PlaneSpan> {
+        support_planes(self.ibm.kernel, &self.geom, &self.positions)
+            .map(|support| held_span(support, self.geom.nz))
+    }
+
     /// The fluid (read-only: geometry, configuration, fields).
     pub fn fluid(&self) -> &Fluid<T> {
         &self.fluid
@@ -1727,10 +1746,7 @@ impl<T: Real> CapsuleInTube<T> {
                 _ => support_planes(self.ibm.kernel, &self.geom, &self.positions),
             })
             .flatten()
-            .map(|(first, count)| PlaneSpan {
-                start: (first + self.geom.nz - 1) % self.geom.nz,
-                len: count + 2,
-            });
+            .map(|support| held_span(support, self.geom.nz));
         if held.is_some() {
             // The coupling of a split step runs at the new time.
             self.forcing.advance(1.0);

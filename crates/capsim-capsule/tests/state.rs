@@ -69,6 +69,70 @@ fn state_of_another_scene_is_refused() {
     assert!(err.contains("other parameters"), "{err}");
 }
 
+/// `CapsuleInTube::held_planes` covers every plane where the force field is non-zero (the
+/// split step sweeps the others without the field, and `capsim bench` steps its no-work
+/// split over these planes), and no more than the support plus one plane on each side: after
+/// every block of steps, plain and split, while the capsule crosses the periodic seam.
+#[test]
+fn held_planes_cover_the_force_field() {
+    for threads in [1, 2] {
+        let mut sim = CapsuleInTube::<f32>::new(CapsuleParams {
+            length_over_a0: 8.0, // nz = 24: the support (10 planes) leaves room for the split
+            ..tiny(1.0, threads)
+        })
+        .unwrap();
+        let nz = sim.fluid().geometry().nz;
+        let plane = sim.fluid().geometry().nx * sim.fluid().geometry().ny;
+        let mut state = sim.save_state();
+        for x in state.positions.iter_mut() {
+            x.z -= 0.5 * nz as f64 - 0.3;
+        }
+        sim.restore_state(&state).unwrap();
+        let mut wrapped = false;
+        for _ in 0..6 {
+            run(&mut sim, 20);
+            let held = sim
+                .held_planes()
+                .expect("the support leaves planes outside");
+            assert!(held.len < nz, "{held:?}");
+            wrapped |= held.start + held.len > nz;
+            let inside = |z: usize| (z + nz - held.start) % nz < held.len;
+            let field = sim
+                .fluid()
+                .force_field()
+                .expect("a capsule scene has a field");
+            let nonzero = |z: usize| {
+                field
+                    .iter()
+                    .any(|f| f[z * plane..(z + 1) * plane].iter().any(|&v| v != 0.0))
+            };
+            // One empty plane on each side of the support, then the support.
+            let at = |k: usize| (held.start + k) % nz;
+            assert!(!nonzero(at(0)) && nonzero(at(1)), "{held:?}");
+            assert!(
+                !nonzero(at(held.len - 1)) && nonzero(at(held.len - 2)),
+                "{held:?}"
+            );
+            let mut nonzero_planes = 0;
+            for z in 0..nz {
+                let nonzero = nonzero(z);
+                assert!(
+                    inside(z) || !nonzero,
+                    "threads {threads}, step {}: force in plane {z} outside {held:?}",
+                    sim.steps()
+                );
+                nonzero_planes += usize::from(nonzero);
+            }
+            // The field fills the support: all held planes but the two margins.
+            assert_eq!(nonzero_planes, held.len - 2, "threads {threads}");
+        }
+        assert!(
+            wrapped,
+            "the held planes crossed the seam (threads {threads})"
+        );
+    }
+}
+
 /// The split step (coupling beside the sweep of the planes away from the capsule, two
 /// threads) and its one-thread sequential form (held planes first, the others without the
 /// force field) give the plain step's run bit for bit, while the capsule drifts along the
