@@ -400,7 +400,9 @@ impl PhaseTimes {
 /// Phases 2–5 of the step order (module docs), after the fluid step: interpolate and move
 /// the markers, correct the volume, compute the membrane (+ wall) forces, spread them into
 /// the fluid's force field for the next fluid step. `uniform_force` is the body force at the
-/// new time (it enters the velocity moment).
+/// new time (it enters the velocity moment). Returns the centroid of the markers after the
+/// step, the one the volume correction's recentring restores (Δx; the centroid of the new
+/// positions up to round-off, `Membrane::correct_volume_recentred`).
 #[allow(clippy::too_many_arguments)]
 pub fn couple_after_fluid_step<T: Real>(
     state: &mut CoupledState<'_>,
@@ -412,7 +414,7 @@ pub fn couple_after_fluid_step<T: Real>(
     uniform_force: [f64; 3],
     repulsion: Option<&WallRepulsion>,
     times: &mut PhaseTimes,
-) -> Result<(), CapsuleError> {
+) -> Result<Vec3, CapsuleError> {
     // The interpolation runs in parallel only on a worker of the fluid's own pool; with one
     // thread the fluid has no pool and everything runs on the calling thread.
     let pool = fluid
@@ -543,7 +545,7 @@ fn couple_on_this_thread<T: Real>(
     uniform_force: [f64; 3],
     repulsion: Option<&WallRepulsion>,
     times: &mut PhaseTimes,
-) -> Result<(), CapsuleError> {
+) -> Result<Vec3, CapsuleError> {
     let t0 = std::time::Instant::now();
     let source = whole_tube_velocity(&*fluid, uniform_force, fluid.force_field());
     let (positions, scratch) = state.moving(true);
@@ -558,6 +560,7 @@ fn couple_on_this_thread<T: Real>(
 }
 
 /// Phases 3–5 (volume correction, membrane forces, spreading) after the markers moved.
+/// Returns the centroid the volume correction restores (see [`couple_after_fluid_step`]).
 fn forces_and_spread<T: Real>(
     state: &mut CoupledState<'_>,
     field: &mut [Vec<T>; 3],
@@ -566,9 +569,9 @@ fn forces_and_spread<T: Real>(
     ibm: &IbmParams,
     repulsion: Option<&WallRepulsion>,
     times: &mut PhaseTimes,
-) -> Result<(), CapsuleError> {
+) -> Result<Vec3, CapsuleError> {
     let t1 = std::time::Instant::now();
-    membrane.correct_volume_unreported(state.positions, state.workspace, true)?;
+    let centroid = membrane.correct_volume_recentred(state.positions, state.workspace)?;
     let t2 = std::time::Instant::now();
     // A half domain spreads the moving markers' forces only: the elements touching them.
     match state.mirror.as_deref().and_then(|m| m.elements.as_ref()) {
@@ -597,7 +600,7 @@ fn forces_and_spread<T: Real>(
     times.volume += (t2 - t1).as_secs_f64();
     times.membrane += (t3 - t2).as_secs_f64();
     times.spread += (t4 - t3).as_secs_f64();
-    Ok(())
+    Ok(centroid)
 }
 
 /// The coupling of one split step (`Fluid::step_overlapped`): the node velocities of the
@@ -626,7 +629,8 @@ struct SplitCoupling<'a, 'b> {
     uniform_force: [f64; 3],
     repulsion: Option<&'a WallRepulsion>,
     times: PhaseTimes,
-    result: Result<(), CapsuleError>,
+    /// The centroid after the step (see [`couple_after_fluid_step`]) once the work is done.
+    result: Result<Vec3, CapsuleError>,
     evaluate_beside: bool,
     /// The positions before the markers move (the per-step speed check), copied in the
     /// concurrent phase.
@@ -695,11 +699,11 @@ impl<T: Real> Overlap<T> for SplitCoupling<'_, '_> {
                 &mut self.times,
             ),
         };
-        if self.result.is_ok() {
+        if let Ok(centroid) = self.result {
             self.track = Some(StepTrack::of(
-                self.membrane,
                 self.previous,
                 self.state.positions,
+                centroid,
                 Some((self.ibm.kernel, self.geom)),
             ));
         }
@@ -727,7 +731,9 @@ struct StepTrack {
     /// Largest |X^{n+1} − X^n| above [`capsim_lattice::fluid::DIVERGENCE_SPEED`] (Δx; 0 if
     /// none, NaN if a displacement is not finite).
     worst_jump: f64,
-    /// [`Membrane::centroid`] of X^{n+1} (Δx).
+    /// The centroid of X^{n+1} (Δx): the one the volume correction restores, which is
+    /// [`Membrane::centroid`] of X^{n+1} up to round-off (session 17; until then a pass of
+    /// its own over the triangles).
     centroid: Vec3,
     /// [`support_planes`] of X^{n+1}, the next step's held planes; `None` when not asked
     /// for (a step that does not split).
@@ -736,14 +742,14 @@ struct StepTrack {
 
 impl StepTrack {
     fn of(
-        membrane: &Membrane,
         previous: &[Vec3],
         positions: &[Vec3],
+        centroid: Vec3,
         support: Option<(capsim_ibm::Kernel, &Geometry)>,
     ) -> StepTrack {
         StepTrack {
             worst_jump: worst_marker_jump(positions, previous),
-            centroid: membrane.centroid(positions),
+            centroid,
             support: support.map(|(kernel, geom)| support_planes(kernel, geom, positions)),
         }
     }
@@ -1775,6 +1781,7 @@ impl<T: Real> CapsuleInTube<T> {
             scratch: &mut self.scratch,
             mirror: self.mirror.as_mut(),
         };
+        let mut plain_centroid = None;
         let result = if let Some(held) = held {
             let mut work = SplitCoupling {
                 state,
@@ -1785,7 +1792,8 @@ impl<T: Real> CapsuleInTube<T> {
                 uniform_force: self.forcing.force(),
                 repulsion: Some(&repulsion),
                 times: PhaseTimes::default(),
-                result: Ok(()),
+                // Replaced by the coupling's own result (a step that fails says so).
+                result: Ok(Vec3::ZERO),
                 evaluate_beside: self.fluid.thread_pool().is_some() && evaluate_beside_sweep(),
                 previous: &mut self.previous,
                 track: None,
@@ -1816,7 +1824,7 @@ impl<T: Real> CapsuleInTube<T> {
                     self.times.split.add(&t);
                 }
             }
-            work.result.map(|()| work.track)
+            work.result.map(|_| work.track)
         } else {
             self.fluid.step(force);
             self.times.fluid += t0.elapsed().as_secs_f64();
@@ -1832,7 +1840,10 @@ impl<T: Real> CapsuleInTube<T> {
                 Some(&repulsion),
                 &mut self.times,
             )
-            .map(|()| None)
+            .map(|centroid| {
+                plain_centroid = Some(centroid);
+                None
+            })
         };
         let track = result.map_err(|e| match e {
             CapsuleError::Membrane(m) => CapsuleError::Diverged {
@@ -1847,9 +1858,9 @@ impl<T: Real> CapsuleInTube<T> {
         self.steps += 1;
         let track = track.unwrap_or_else(|| {
             StepTrack::of(
-                &self.membrane,
                 &self.previous,
                 &self.positions,
+                plain_centroid.unwrap_or_else(|| self.membrane.centroid(&self.positions)),
                 self.splits_steps().then_some((self.ibm.kernel, &self.geom)),
             )
         });

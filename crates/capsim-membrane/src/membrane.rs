@@ -13,8 +13,8 @@ use crate::geometry::{area, centroid, moments, Moments};
 use crate::mesh::Mesh;
 use crate::vec3::Vec3;
 use crate::volume::{
-    correct_volume, correct_volume_unreported, volume_penalty_energy, volume_penalty_forces_over,
-    VolumeCorrection,
+    correct_volume, correct_volume_recentred, correct_volume_unreported, volume_penalty_energy,
+    volume_penalty_forces_over, VolumeCorrection,
 };
 use serde::{Deserialize, Serialize};
 
@@ -287,6 +287,22 @@ impl Membrane {
             &self.mesh.triangles,
             self.v0,
             recentre,
+        )
+    }
+
+    /// [`Membrane::correct_volume_unreported`] with the recentring, returning the centroid it
+    /// restores (see [`crate::volume::correct_volume_recentred`]).
+    pub fn correct_volume_recentred(
+        &self,
+        positions: &mut [Vec3],
+        workspace: &mut Workspace,
+    ) -> Result<Vec3, MembraneError> {
+        self.mesh.check_len("positions", positions.len())?;
+        correct_volume_recentred(
+            positions,
+            &mut workspace.gradient,
+            &self.mesh.triangles,
+            self.v0,
         )
     }
 

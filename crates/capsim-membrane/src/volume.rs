@@ -195,6 +195,33 @@ pub fn correct_volume_unreported(
     correct(positions, gradient, triangles, v0, recentre, false, true).map(|_| ())
 }
 
+/// [`correct_volume_unreported`] with the recentring, returning the centroid it restores: the
+/// centroid x̄ of the positions before the correction, which the rigid translation puts the
+/// corrected positions' centroid back to. It differs from [`crate::geometry::centroid`] of
+/// the corrected positions only by round-off (the translation is computed from a centroid
+/// with its own round-off; test `recentred_centroid_is_the_centroid_after`), and saves a
+/// time-step loop that needs the centroid after the correction (the coupled step's migration
+/// tracking, session 17) its own pass over the triangles.
+pub fn correct_volume_recentred(
+    positions: &mut [Vec3],
+    gradient: &mut [Vec3],
+    triangles: &[[usize; 3]],
+    v0: f64,
+) -> Result<Vec3, MembraneError> {
+    let mut centroid = Vec3::ZERO;
+    correct_into(
+        positions,
+        gradient,
+        triangles,
+        v0,
+        true,
+        false,
+        true,
+        &mut centroid,
+    )?;
+    Ok(centroid)
+}
+
 /// The correction of [`correct_volume`]; the report (`Some`) only with `report`. With
 /// `lanes`, the triangle passes run four triangles at a time in AVX2 where the CPU has it
 /// (the same positions bit for bit, see `tri4`; test `lane_passes_are_the_scalar_ones`).
@@ -206,6 +233,32 @@ fn correct(
     recentre: bool,
     report: bool,
     lanes: bool,
+) -> Result<Option<VolumeCorrection>, MembraneError> {
+    let mut centroid = Vec3::ZERO;
+    correct_into(
+        positions,
+        gradient,
+        triangles,
+        v0,
+        recentre,
+        report,
+        lanes,
+        &mut centroid,
+    )
+}
+
+/// [`correct`], also writing the centroid before the correction (the one the recentring
+/// restores) into `centroid_before`.
+#[allow(clippy::too_many_arguments)]
+fn correct_into(
+    positions: &mut [Vec3],
+    gradient: &mut [Vec3],
+    triangles: &[[usize; 3]],
+    v0: f64,
+    recentre: bool,
+    report: bool,
+    lanes: bool,
+    centroid_before: &mut Vec3,
 ) -> Result<Option<VolumeCorrection>, MembraneError> {
     if gradient.len() != positions.len() {
         return Err(MembraneError::LengthMismatch {
@@ -225,6 +278,7 @@ fn correct(
     if v_before.is_nan() || v_before <= 0.0 {
         return Err(MembraneError::NonPositiveVolume { volume: v_before });
     }
+    *centroid_before = c_before;
     let [c0, c1, c2, c3] = cubic_coefficients(positions, gradient, triangles, lanes);
     let target = 6.0 * v0;
     // Newton on the cubic. Stop when the polynomial residual is at round-off of the volume
@@ -320,6 +374,43 @@ mod tests {
                 assert_eq!(a[k].to_bits(), b[k].to_bits());
             }
         }
+    }
+
+    /// The recentred correction moves the nodes as the unreported one bit for bit, and the
+    /// centroid it returns is the centroid of the corrected positions to round-off: within
+    /// 1e-13 Δx (16 ulp of coordinates near 40 Δx) on a perturbed, offset capsule whose
+    /// normal step moves the centroid by far more (checked).
+    #[test]
+    fn recentred_centroid_is_the_centroid_after() {
+        let m = Mesh::icosphere(4, 16.0).unwrap();
+        let v0 = volume(&m.reference, &m.triangles);
+        let mut x: Vec<Vec3> = m
+            .reference
+            .iter()
+            .map(|&p| Vec3::new(1.3 * p.x, p.y / 1.3, p.z) + Vec3::new(18.0, 40.0, 81.7))
+            .collect();
+        crate::rng::perturb(&mut x, 0.3, 7);
+        let before = crate::geometry::centroid(&x, &m.triangles);
+        let mut g = vec![Vec3::ZERO; x.len()];
+        // Without the recentring the correction moves the centroid (what the translation
+        // undoes), so the test below sees a real translation.
+        let mut free = x.clone();
+        correct_volume_unreported(&mut free, &mut g, &m.triangles, v0, false).unwrap();
+        let moved = (crate::geometry::centroid(&free, &m.triangles) - before).norm();
+        assert!(moved > 1e-9, "{moved}");
+        let mut a = x.clone();
+        correct_volume_unreported(&mut a, &mut g, &m.triangles, v0, true).unwrap();
+        let mut b = x;
+        let c = correct_volume_recentred(&mut b, &mut g, &m.triangles, v0).unwrap();
+        for (p, q) in a.iter().zip(&b) {
+            for k in 0..3 {
+                assert_eq!(p[k].to_bits(), q[k].to_bits());
+            }
+        }
+        // The centroid before, as the correction's fused pass sums it.
+        assert!((c - before).norm() < 1e-13, "{:e}", (c - before).norm());
+        let after = crate::geometry::centroid(&b, &m.triangles);
+        assert!((after - c).norm() < 1e-13, "{:e}", (after - c).norm());
     }
 
     /// The unreported correction moves the nodes as the reported one, bit for bit, with and
