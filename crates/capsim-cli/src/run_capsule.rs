@@ -51,7 +51,12 @@ struct CapsuleSummary<'a> {
     mlups_counts: &'static str,
     /// Wall time per phase of the step (s) and each phase's share of the step.
     phase_times: capsim_capsule::PhaseTimes,
-    non_fluid_share: f64,
+    /// 1 − (time the fluid's sweeps ran)/(step time): the coupling time that no sweep hid.
+    /// Not the coupling's cost against the fluid step alone: in a split step one thread
+    /// sweeps alone beside the coupling, so the sweeps themselves take longer. `capsim
+    /// bench` measures that cost (session 17: 29 % of the step at d0 = 32, 47 % at d0 = 12;
+    /// until session 16 this field was called `non_fluid_share`).
+    exposed_coupling_share: f64,
 }
 
 /// Run the coupled scene into `out`.
@@ -317,7 +322,7 @@ fn drive<T: Real>(
         mlups,
         mlups_counts: "fluid nodes only",
         phase_times: sim.phase_times(),
-        non_fluid_share: {
+        exposed_coupling_share: {
             let t = sim.phase_times();
             1.0 - t.fluid / t.total().max(1e-12)
         },
