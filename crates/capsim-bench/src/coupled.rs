@@ -10,8 +10,8 @@
 //! * `fluid_field`: the same with a per-node force field (zero) on every plane, the kernel
 //!   variant the plain step runs everywhere. Until session 16 this was the share's
 //!   reference; but the split step reads the field only in its held planes, so that
-//!   reference charged the fluid with 13–24 % of force-field work the coupled step does not
-//!   do (session 17, docs/performance.md) and understated the share by 9–16 points.
+//!   reference charged the fluid with 13–27 % of force-field work the coupled step does not
+//!   do (session 17, docs/performance.md) and understated the share by 10–21 points.
 //! * `split_nop`: a fluid with a force field, stepped as the split step steps it (the
 //!   capsule's held planes with the field, then the others without) with no coupling work:
 //!   the cost of the split and of the held planes' force field alone.
