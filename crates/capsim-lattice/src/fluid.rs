@@ -278,12 +278,16 @@ impl<T: Real> Fluid<T> {
             std::env::var("CAPSIM_WIDE_WALLS").as_deref() == Ok("1"),
         );
         let (plane_rows, plane_links) = plane_index(&geom);
-        // One thread: one chunk; more: two chunks per thread, enough for balance (the links
-        // of a chunk's edge planes wait for a neighbour, see `EdgeClaims`).
+        // One thread: one chunk; more: four chunks per thread (the links of a chunk's edge
+        // planes wait for a neighbour, see `EdgeClaims`). Session 17, the paper-size half tube
+        // (d0 = 32, 160 planes) on two threads, 40 alternated pairs of 20-step blocks in one
+        // process, five runs: 8 chunks against 4 took −0.074 to −0.145 ms of a 2.0–3.0 ms
+        // step (faster in 27–33 pairs of 40); 10, 12, 16 and 20 chunks were no better than 4
+        // or slower; at d0 = 12 and 16 every count was within ±0.013 ms.
         let parts = if config.threads == 1 {
             1
         } else {
-            2 * config.threads
+            4 * config.threads
         };
         let mut chunks = Vec::new();
         split_planes(0..geom.nz, parts, &mut chunks);
@@ -2171,12 +2175,13 @@ mod tests {
     }
 
     /// The plain step gives the same populations bit for bit on 1 thread (one chunk, its
-    /// edge links after the sweep), 2 and 3 threads (4 and 6 chunks, edges taken into the
+    /// edge links after the sweep), 2 and 3 threads (8 and 12 chunks, edges taken into the
     /// chunks' streams or after them, whichever rayon's order allows), over both parities,
     /// a half tube (mirror links) and a whole one, with a force field and Bouzidi walls.
     #[test]
     fn plain_steps_are_bit_identical_across_chunkings() {
-        for geom in &whole_and_half_tube(14) {
+        // 24 planes: room for 8 and 12 chunks of at least two planes.
+        for geom in &whole_and_half_tube(24) {
             let run = |threads: usize| {
                 let config = FluidConfig {
                     tau: 0.8,
