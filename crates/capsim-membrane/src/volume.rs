@@ -178,7 +178,7 @@ pub fn correct_volume(
     recentre: bool,
 ) -> Result<VolumeCorrection, MembraneError> {
     correct(positions, gradient, triangles, v0, recentre, true, true)
-        .map(|r| r.expect("reported when asked"))
+        .map(|(r, _)| r.expect("reported when asked"))
 }
 
 /// [`correct_volume`] without its report: the same positions bit for bit, without the pass
@@ -208,23 +208,13 @@ pub fn correct_volume_recentred(
     triangles: &[[usize; 3]],
     v0: f64,
 ) -> Result<Vec3, MembraneError> {
-    let mut centroid = Vec3::ZERO;
-    correct_into(
-        positions,
-        gradient,
-        triangles,
-        v0,
-        true,
-        false,
-        true,
-        &mut centroid,
-    )?;
-    Ok(centroid)
+    correct(positions, gradient, triangles, v0, true, false, true).map(|(_, c)| c)
 }
 
-/// The correction of [`correct_volume`]; the report (`Some`) only with `report`. With
-/// `lanes`, the triangle passes run four triangles at a time in AVX2 where the CPU has it
-/// (the same positions bit for bit, see `tri4`; test `lane_passes_are_the_scalar_ones`).
+/// The correction of [`correct_volume`]; the report (`Some`) only with `report`, and the
+/// centroid before the correction (the one the recentring restores). With `lanes`, the
+/// triangle passes run four triangles at a time in AVX2 where the CPU has it (the same
+/// positions bit for bit, see `tri4`; test `lane_passes_are_the_scalar_ones`).
 fn correct(
     positions: &mut [Vec3],
     gradient: &mut [Vec3],
@@ -233,33 +223,7 @@ fn correct(
     recentre: bool,
     report: bool,
     lanes: bool,
-) -> Result<Option<VolumeCorrection>, MembraneError> {
-    let mut centroid = Vec3::ZERO;
-    correct_into(
-        positions,
-        gradient,
-        triangles,
-        v0,
-        recentre,
-        report,
-        lanes,
-        &mut centroid,
-    )
-}
-
-/// [`correct`], also writing the centroid before the correction (the one the recentring
-/// restores) into `centroid_before`.
-#[allow(clippy::too_many_arguments)]
-fn correct_into(
-    positions: &mut [Vec3],
-    gradient: &mut [Vec3],
-    triangles: &[[usize; 3]],
-    v0: f64,
-    recentre: bool,
-    report: bool,
-    lanes: bool,
-    centroid_before: &mut Vec3,
-) -> Result<Option<VolumeCorrection>, MembraneError> {
+) -> Result<(Option<VolumeCorrection>, Vec3), MembraneError> {
     if gradient.len() != positions.len() {
         return Err(MembraneError::LengthMismatch {
             what: "gradient scratch",
@@ -278,7 +242,6 @@ fn correct_into(
     if v_before.is_nan() || v_before <= 0.0 {
         return Err(MembraneError::NonPositiveVolume { volume: v_before });
     }
-    *centroid_before = c_before;
     let [c0, c1, c2, c3] = cubic_coefficients(positions, gradient, triangles, lanes);
     let target = 6.0 * v0;
     // Newton on the cubic. Stop when the polynomial residual is at round-off of the volume
@@ -321,7 +284,7 @@ fn correct_into(
         *x += d;
     }
     if !report && !recentre {
-        return Ok(None);
+        return Ok((None, c_before));
     }
     let (v_mid, c_mid) = volume_centroid_with(positions, triangles, lanes);
     let shift_normal = (c_mid - c_before).norm();
@@ -330,19 +293,20 @@ fn correct_into(
         let d = c_before - c_mid;
         positions.iter_mut().for_each(|x| *x += d);
         if !report {
-            return Ok(None);
+            return Ok((None, c_before));
         }
         // A rigid translation leaves V unchanged and moves x̄ by exactly d.
         (v_after, c_after) = volume_centroid_with(positions, triangles, lanes);
     }
-    Ok(Some(VolumeCorrection {
+    let report = VolumeCorrection {
         relative_error_before: rel_before,
         relative_error_after: v_after / v0 - 1.0,
         alpha,
         max_displacement: max_disp,
         centroid_shift_normal_step: shift_normal,
         centroid_shift: (c_after - c_before).norm(),
-    }))
+    };
+    Ok((Some(report), c_before))
 }
 
 #[cfg(test)]
