@@ -148,8 +148,7 @@ impl BenchReport {
             m.cpu, m.cpus, m.simd
         );
         let _ = writeln!(s, "### Memory bandwidth (same binary, same run)\n");
-        let _ = writeln!(s, "| threads | copy GB/s | triad GB/s (STREAM count) | triad traffic incl. write-allocate GB/s | in-place update GB/s |");
-        let _ = writeln!(s, "|---|---|---|---|---|");
+        table_head(&mut s, "| threads | copy GB/s | triad GB/s (STREAM count) | triad traffic incl. write-allocate GB/s | in-place update GB/s |");
         for b in &self.bandwidth {
             let _ = writeln!(
                 s,
@@ -161,11 +160,7 @@ impl BenchReport {
             s,
             "\n### Lattice (MLUPS = million fluid-node updates per second)\n"
         );
-        let _ = writeln!(s, "| case | fluid nodes | wall links | precision | threads | variant | SIMD | MLUPS mean | MLUPS best block | bytes/update | bandwidth limit MLUPS | roofline fraction (best) | roofline fraction (mean) | memory/box node B |");
-        let _ = writeln!(
-            s,
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
-        );
+        table_head(&mut s, "| case | fluid nodes | wall links | precision | threads | variant | SIMD | MLUPS mean | MLUPS best block | bytes/update | bandwidth limit MLUPS | roofline fraction (best) | roofline fraction (mean) | memory/box node B |");
         for l in &self.lattice {
             let _ = writeln!(
                 s,
@@ -201,11 +196,7 @@ impl BenchReport {
             s,
             "### Coupled step (capsule scene, f32, rk4-linear; blocks alternated, median and best block)\n"
         );
-        let _ = writeln!(s, "| capsule diameter | markers | lattice | fluid nodes | threads | fluid step alone (no force field) ms | fluid with a force field everywhere ms | split sweeps without coupling ms | coupled, plain ms | coupled, split ms | non-fluid share plain | non-fluid share split | fluid alone, best block ms | split, best block ms | non-fluid share split, best blocks | non-fluid share split, paired rounds: median (quartiles) | the same against the field-everywhere reference of sessions 12–16 | split structure and held planes' field, paired ms | coupling beside the sweep, paired ms |");
-        let _ = writeln!(
-            s,
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
-        );
+        table_head(&mut s, "| capsule diameter | markers | lattice | fluid nodes | threads | fluid step alone (no force field) ms | fluid with a force field everywhere ms | split sweeps without coupling ms | coupled, plain ms | coupled, split ms | non-fluid share plain | non-fluid share split | fluid alone, best block ms | split, best block ms | non-fluid share split, best blocks | non-fluid share split, paired rounds: median (quartiles) | the same against the field-everywhere reference of sessions 12–16 | split structure and held planes' field, paired ms | coupling beside the sweep, paired ms |");
         for c in &self.coupled {
             let _ = writeln!(
                 s,
@@ -238,5 +229,25 @@ impl BenchReport {
             let _ = writeln!(s, "- {n}");
         }
         s
+    }
+}
+
+/// A markdown table's header row and its separator, with as many columns as the header.
+fn table_head(s: &mut String, header: &str) {
+    use std::fmt::Write;
+    let columns = header.matches('|').count().saturating_sub(1);
+    let _ = writeln!(s, "{header}");
+    let _ = writeln!(s, "|{}", "---|".repeat(columns));
+}
+
+#[cfg(test)]
+mod tests {
+    /// The separator has one cell per header cell (session 17 printed a 19-cell separator
+    /// under the 14-cell lattice header).
+    #[test]
+    fn table_separator_matches_the_header() {
+        let mut s = String::new();
+        super::table_head(&mut s, "| a | b | c |");
+        assert_eq!(s, "| a | b | c |\n|---|---|---|\n");
     }
 }
