@@ -10,8 +10,8 @@
 //! * `fluid_field`: the same with a per-node force field (zero) on every plane, the kernel
 //!   variant the plain step runs everywhere. Until session 16 this was the share's
 //!   reference; but the split step reads the field only in its held planes, so that
-//!   reference charged the fluid with 13–27 % of force-field work the coupled step does not
-//!   do (session 17, docs/performance.md) and understated the share by 10–21 points.
+//!   reference charged the fluid with 13–29 % of force-field work the coupled step does not
+//!   do (session 17, docs/performance.md) and understated the share by 7–21 points.
 //! * `split_nop`: a fluid with a force field, stepped as the split step steps it (the
 //!   capsule's held planes with the field, then the others without) with no coupling work:
 //!   the cost of the split and of the held planes' force field alone.
@@ -27,8 +27,10 @@
 //! fluid's blocks and hide the coupling (session 14: 5.8 % in one run, 23 % in the run before).
 //! So the split step is also compared best block against best block (`share_split_best`),
 //! the statistic the roofline fraction uses since session 12, and round by round
-//! (`share_split_paired`, session 16): the share 1 − fluid/split of the two blocks of each
-//! round, a fraction of a second apart, whose median and quartiles over the rounds follow
+//! (`share_split_paired`, session 16): the share 1 − fluid/split of the blocks of each round,
+//! a fraction of a second apart (since session 17 with the split sweeps without coupling
+//! between them, the five variants in the order fluid, split_nop, split, fluid_field,
+//! plain), whose median and quartiles over the rounds follow
 //! the host's slow phases only where they change within a round. At capsule diameter 32 the
 //! rounds are 27 blocks of 20 steps (until session 15: 9 of 60, the same steps in all).
 
@@ -122,14 +124,22 @@ pub fn measure(resolution: f64, threads: usize, steps: usize, rounds: usize) -> 
     let new_fluid =
         || Fluid::<f32>::new(sim.fluid().geometry().clone(), *sim.fluid().config()).expect("fluid");
     let mut fluid = new_fluid();
+    // The two fields are written once, so that their pages are the process's own: a zeroed
+    // allocation that is never written reads the kernel's shared zero page, whose loads
+    // cost almost nothing, while the capsule's field has been written by its spreading.
+    let written_zero_field = |f: &mut Fluid<f32>| {
+        for a in f.enable_force_field().iter_mut() {
+            std::hint::black_box(&mut a[..]).fill(0.0);
+        }
+    };
     let mut fluid_field = new_fluid();
-    fluid_field.enable_force_field();
+    written_zero_field(&mut fluid_field);
     let mut split_nop = new_fluid();
-    split_nop.enable_force_field();
+    written_zero_field(&mut split_nop);
     let force = [0.0, 0.0, sim.units().body_force];
     // The split step without coupling, over the planes the capsule's split step holds now
-    // (the capsule moves a few planes during the run).
-    let step_nop = |f: &mut Fluid<f32>, sim: &CapsuleInTube<f32>| match sim.held_planes() {
+    // (taken once per block: the capsule moves a few planes during the run).
+    let step_nop = |f: &mut Fluid<f32>, held: Option<capsim_lattice::PlaneSpan>| match held {
         Some(held) => {
             f.step_overlapped(force, held, &mut NoWork);
         }
@@ -140,34 +150,39 @@ pub fn measure(resolution: f64, threads: usize, steps: usize, rounds: usize) -> 
         sim.step().expect("coupled step");
         fluid.step(force);
         fluid_field.step(force);
-        step_nop(&mut split_nop, &sim);
+        step_nop(&mut split_nop, sim.held_planes());
     }
     let (mut tf, mut tff, mut tn, mut tp, mut ts) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let per_step = |t: Instant| 1e3 * t.elapsed().as_secs_f64() / steps as f64;
+    // Paired blocks lie next to each other: fluid, split_nop, split (the share and the two
+    // parts of the extra time), then the old reference and the plain step.
     for _ in 0..rounds {
         let t = Instant::now();
         for _ in 0..steps {
             fluid.step(force);
         }
         tf.push(per_step(t));
+        let held = sim.held_planes();
         let t = Instant::now();
         for _ in 0..steps {
-            fluid_field.step(force);
-        }
-        tff.push(per_step(t));
-        let t = Instant::now();
-        for _ in 0..steps {
-            step_nop(&mut split_nop, &sim);
+            step_nop(&mut split_nop, held);
         }
         tn.push(per_step(t));
-        for (split, out) in [(false, &mut tp), (true, &mut ts)] {
+        for (split, out) in [(true, &mut ts), (false, &mut tp)] {
             sim.set_overlap(split);
             let t = Instant::now();
             for _ in 0..steps {
                 sim.step().expect("coupled step");
             }
             out.push(per_step(t));
+            if split {
+                let t = Instant::now();
+                for _ in 0..steps {
+                    fluid_field.step(force);
+                }
+                tff.push(per_step(t));
+            }
         }
     }
     let best = |v: &[f64]| v.iter().copied().fold(f64::INFINITY, f64::min);

@@ -1640,10 +1640,13 @@ impl<T: Real> CapsuleInTube<T> {
         self.overlap = on;
     }
 
-    /// The planes a split step from the current positions holds: the kernel support of the
-    /// markers plus one plane on each side (`None` where the support spans the whole tube).
-    /// The per-node force field is zero outside them. For comparisons such as `capsim
-    /// bench`'s split step without coupling.
+    /// The planes a split step from the current positions asks `Fluid::step_overlapped` to
+    /// hold: the kernel support of the markers plus one plane on each side (`None` where the
+    /// support spans the whole tube). The per-node force field is zero outside them. The
+    /// fluid may widen the span by a plane (no single-plane pieces) or, where it leaves
+    /// fewer than two planes outside, step without splitting; this says nothing about whether
+    /// the scene's steps split (`set_overlap`). For comparisons such as `capsim bench`'s
+    /// split step without coupling.
     pub fn held_planes(&self) -> Option<PlaneSpan> {
         support_planes(self.ibm.kernel, &self.geom, &self.positions)
             .map(|support| held_span(support, self.geom.nz))
@@ -2118,7 +2121,8 @@ impl<T: Real> CapsuleInTube<T> {
     /// Migration detection after every step: the first downward crossing of the threshold,
     /// interpolated linearly between the two steps around it (so T* is continuous in the
     /// parameters, not quantized to output intervals).
-    /// `centroid`: [`Membrane::centroid`] of the positions after the step.
+    /// `centroid`: the centroid of the positions after the step, as the volume correction
+    /// restores it ([`Membrane::centroid`] of them up to round-off).
     fn track_migration(&mut self, centroid: Vec3) {
         let (t1, r1) = (self.gamma_t(), self.radial_position(centroid));
         if self.migration_time.is_none() {

@@ -89,7 +89,8 @@ fn held_planes_cover_the_force_field() {
         }
         sim.restore_state(&state).unwrap();
         let mut wrapped = false;
-        for _ in 0..6 {
+        for block in 0..6 {
+            sim.set_overlap(block % 2 == 0);
             run(&mut sim, 20);
             let held = sim
                 .held_planes()

@@ -282,8 +282,8 @@ impl<T: Real> Fluid<T> {
         // planes wait for a neighbour, see `EdgeClaims`). Session 17, the paper-size half tube
         // (d0 = 32, 160 planes) on two threads, 40 alternated pairs of 20-step blocks in one
         // process, five runs: 8 chunks against 4 took −0.074 to −0.145 ms of a 2.0–3.0 ms
-        // step (faster in 27–33 pairs of 40); 10, 12, 16 and 20 chunks were no better than 4
-        // or slower; at d0 = 12 and 16 every count was within ±0.013 ms.
+        // step (faster in 27–33 pairs of 40); 10, 12, 16 and 20 chunks were no faster than 4
+        // (so slower than 8); at d0 = 12 and 16 every count was within ±0.013 ms.
         let parts = if config.threads == 1 {
             1
         } else {

@@ -342,7 +342,7 @@ mod tests {
 
     /// The recentred correction moves the nodes as the unreported one bit for bit, and the
     /// centroid it returns is the centroid of the corrected positions to round-off: within
-    /// 1e-13 Δx (16 ulp of coordinates near 40 Δx) on a perturbed, offset capsule whose
+    /// 1e-13 Δx (about 14 ulp of a coordinate near 40 Δx, 7 near 100) on a perturbed, offset capsule whose
     /// normal step moves the centroid by far more (checked).
     #[test]
     fn recentred_centroid_is_the_centroid_after() {
