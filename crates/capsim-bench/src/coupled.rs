@@ -94,6 +94,9 @@ pub struct CoupledResult {
     pub coupling_cost_ms: f64,
 }
 
+/// Untimed steps at the start of every block (see the measurement loop).
+const WARM: usize = 3;
+
 /// Work that does nothing: a split step's sweeps alone.
 struct NoWork;
 
@@ -156,14 +159,25 @@ pub fn measure(resolution: f64, threads: usize, steps: usize, rounds: usize) -> 
         (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let per_step = |t: Instant| 1e3 * t.elapsed().as_secs_f64() / steps as f64;
     // Paired blocks lie next to each other: fluid, split_nop, split (the share and the two
-    // parts of the extra time), then the old reference and the plain step.
+    // parts of the extra time), then the old reference and the plain step. Each block
+    // starts with WARM untimed steps: the block before it stepped another fluid, whose
+    // populations push this one's out of the caches; a running scene never pays that (in
+    // session 17 the share read 29–33 % with the split step alone right after the same
+    // scene's plain step, and 37 % once every variant came after another one).
     for _ in 0..rounds {
+        let warm = |step: &mut dyn FnMut()| {
+            for _ in 0..WARM {
+                step();
+            }
+        };
+        warm(&mut || fluid.step(force));
         let t = Instant::now();
         for _ in 0..steps {
             fluid.step(force);
         }
         tf.push(per_step(t));
         let held = sim.held_planes();
+        warm(&mut || step_nop(&mut split_nop, held));
         let t = Instant::now();
         for _ in 0..steps {
             step_nop(&mut split_nop, held);
@@ -171,12 +185,14 @@ pub fn measure(resolution: f64, threads: usize, steps: usize, rounds: usize) -> 
         tn.push(per_step(t));
         for (split, out) in [(true, &mut ts), (false, &mut tp)] {
             sim.set_overlap(split);
+            warm(&mut || sim.step().expect("coupled step"));
             let t = Instant::now();
             for _ in 0..steps {
                 sim.step().expect("coupled step");
             }
             out.push(per_step(t));
             if split {
+                warm(&mut || fluid_field.step(force));
                 let t = Instant::now();
                 for _ in 0..steps {
                     fluid_field.step(force);
