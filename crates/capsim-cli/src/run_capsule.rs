@@ -54,7 +54,7 @@ struct CapsuleSummary<'a> {
     /// 1 − (time the fluid's sweeps ran)/(step time): the coupling time that no sweep hid.
     /// Not the coupling's cost against the fluid step alone: in a split step one thread
     /// sweeps alone beside the coupling, so the sweeps themselves take longer. `capsim
-    /// bench` measures that cost (session 17: 29 % of the step at d0 = 32, 47 % at d0 = 12;
+    /// bench` measures that cost (session 17: about 33 % of the step at d0 = 32, 44–48 % at 12;
     /// until session 16 this field was called `non_fluid_share`).
     exposed_coupling_share: f64,
 }
