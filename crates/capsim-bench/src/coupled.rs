@@ -164,42 +164,26 @@ pub fn measure(resolution: f64, threads: usize, steps: usize, rounds: usize) -> 
     // populations push this one's out of the caches; a running scene never pays that (in
     // session 17 the share read 29–33 % with the split step alone right after the same
     // scene's plain step, and 37 % once every variant came after another one).
+    // One block: WARM untimed steps, then `steps` timed ones (ms per step).
+    let block = |step: &mut dyn FnMut()| {
+        for _ in 0..WARM {
+            step();
+        }
+        let t = Instant::now();
+        for _ in 0..steps {
+            step();
+        }
+        per_step(t)
+    };
     for _ in 0..rounds {
-        let warm = |step: &mut dyn FnMut()| {
-            for _ in 0..WARM {
-                step();
-            }
-        };
-        warm(&mut || fluid.step(force));
-        let t = Instant::now();
-        for _ in 0..steps {
-            fluid.step(force);
-        }
-        tf.push(per_step(t));
+        tf.push(block(&mut || fluid.step(force)));
         let held = sim.held_planes();
-        warm(&mut || step_nop(&mut split_nop, held));
-        let t = Instant::now();
-        for _ in 0..steps {
-            step_nop(&mut split_nop, held);
-        }
-        tn.push(per_step(t));
-        for (split, out) in [(true, &mut ts), (false, &mut tp)] {
-            sim.set_overlap(split);
-            warm(&mut || sim.step().expect("coupled step"));
-            let t = Instant::now();
-            for _ in 0..steps {
-                sim.step().expect("coupled step");
-            }
-            out.push(per_step(t));
-            if split {
-                warm(&mut || fluid_field.step(force));
-                let t = Instant::now();
-                for _ in 0..steps {
-                    fluid_field.step(force);
-                }
-                tff.push(per_step(t));
-            }
-        }
+        tn.push(block(&mut || step_nop(&mut split_nop, held)));
+        sim.set_overlap(true);
+        ts.push(block(&mut || sim.step().expect("coupled step")));
+        tff.push(block(&mut || fluid_field.step(force)));
+        sim.set_overlap(false);
+        tp.push(block(&mut || sim.step().expect("coupled step")));
     }
     let best = |v: &[f64]| v.iter().copied().fold(f64::INFINITY, f64::min);
     let (fluid_best_ms, split_best_ms) = (best(&tf), best(&ts));

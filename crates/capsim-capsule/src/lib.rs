@@ -1784,7 +1784,6 @@ impl<T: Real> CapsuleInTube<T> {
             scratch: &mut self.scratch,
             mirror: self.mirror.as_mut(),
         };
-        let mut plain_centroid = None;
         let result = if let Some(held) = held {
             let mut work = SplitCoupling {
                 state,
@@ -1844,8 +1843,12 @@ impl<T: Real> CapsuleInTube<T> {
                 &mut self.times,
             )
             .map(|centroid| {
-                plain_centroid = Some(centroid);
-                None
+                Some(StepTrack::of(
+                    &self.previous,
+                    &self.positions,
+                    centroid,
+                    self.splits_steps().then_some((self.ibm.kernel, &self.geom)),
+                ))
             })
         };
         let track = result.map_err(|e| match e {
@@ -1859,11 +1862,13 @@ impl<T: Real> CapsuleInTube<T> {
             other => other,
         })?;
         self.steps += 1;
+        // A split step's work builds the track beside the sweep; a work that never ran (not
+        // a path `step_overlapped` takes) would leave it to here.
         let track = track.unwrap_or_else(|| {
             StepTrack::of(
                 &self.previous,
                 &self.positions,
-                plain_centroid.unwrap_or_else(|| self.membrane.centroid(&self.positions)),
+                self.membrane.centroid(&self.positions),
                 self.splits_steps().then_some((self.ibm.kernel, &self.geom)),
             )
         });

@@ -13,8 +13,8 @@ use crate::geometry::{area, centroid, moments, Moments};
 use crate::mesh::Mesh;
 use crate::vec3::Vec3;
 use crate::volume::{
-    correct_volume, correct_volume_recentred, correct_volume_unreported, volume_penalty_energy,
-    volume_penalty_forces_over, VolumeCorrection,
+    correct_volume, correct_volume_recentred, volume_penalty_energy, volume_penalty_forces_over,
+    VolumeCorrection,
 };
 use serde::{Deserialize, Serialize};
 
@@ -272,26 +272,9 @@ impl Membrane {
         )
     }
 
-    /// [`Membrane::correct_volume`] without the report: the same positions bit for bit, one
-    /// pass over the triangles fewer (see [`crate::volume::correct_volume_unreported`]).
-    pub fn correct_volume_unreported(
-        &self,
-        positions: &mut [Vec3],
-        workspace: &mut Workspace,
-        recentre: bool,
-    ) -> Result<(), MembraneError> {
-        self.mesh.check_len("positions", positions.len())?;
-        correct_volume_unreported(
-            positions,
-            &mut workspace.gradient,
-            &self.mesh.triangles,
-            self.v0,
-            recentre,
-        )
-    }
-
-    /// [`Membrane::correct_volume_unreported`] with the recentring, returning the centroid it
-    /// restores (see [`crate::volume::correct_volume_recentred`]).
+    /// [`Membrane::correct_volume`] with the recentring and without the report (one pass
+    /// over the triangles fewer), returning the centroid it restores (see
+    /// [`crate::volume::correct_volume_recentred`]).
     pub fn correct_volume_recentred(
         &self,
         positions: &mut [Vec3],
