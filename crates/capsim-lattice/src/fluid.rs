@@ -165,6 +165,8 @@ pub struct Fluid<T: Real> {
     chunk_order: Vec<usize>,
     /// Who applies the links of the chunks' edge planes in the sweep in progress.
     claims: EdgeClaims,
+    /// Which chunks of the part in progress are claimed and done (the split step's team).
+    team: TeamClaims,
     /// Work lists of a split step, rebuilt in place each split step (capacity reserved at
     /// construction, so no allocation in the time-step loop).
     split: SplitPlan,
@@ -318,6 +320,7 @@ impl<T: Real> Fluid<T> {
             chunks,
             chunk_order,
             claims,
+            team: TeamClaims::default(),
             split,
             link_lag,
             simd: SimdLevel::detect(),
@@ -492,8 +495,10 @@ impl<T: Real> Fluid<T> {
     /// Advance one time step with the uniform body-force density `body_force`
     /// (lattice units) plus the per-node field if enabled.
     ///
-    /// The sweep and the wall pass run inside one visit of the thread pool; with one
-    /// thread they run on the calling thread (no hand-off at all).
+    /// The sweep and the wall pass run inside one visit of the thread pool, as a team
+    /// (`TeamClaims`: the first thread claims chunks from the front of the ring, the last
+    /// from the back, so each sweeps a contiguous run); with one thread they run on the
+    /// calling thread (no hand-off at all).
     pub fn step(&mut self, body_force: [f64; 3]) {
         let t0 = self.timing.is_some().then(std::time::Instant::now);
         // The populations are written through this pointer only (taken from &mut self).
@@ -505,7 +510,16 @@ impl<T: Real> Fluid<T> {
         let run = || {
             let ctx = this.step_ctx(ptr, vel, body_force, this.odd, &this.chunks);
             let a = timed.then(std::time::Instant::now);
-            ctx.sweep(&this.chunk_order);
+            if this.pool.is_some() {
+                let threads = this.config.threads;
+                this.team.reset(this.chunk_order.len());
+                let (order, team) = (&this.chunk_order, &this.team);
+                run_team(threads, &|i| {
+                    ctx.sweep_claimed(order, team, i == threads - 1)
+                });
+            } else {
+                ctx.sweep(&this.chunk_order);
+            }
             a.map_or(0.0, |a| a.elapsed().as_secs_f64())
         };
         let sweep_s = match &self.pool {
@@ -535,7 +549,16 @@ impl<T: Real> Fluid<T> {
     ///    remaining wall links), with the force field handed to it: that sweep runs the
     ///    uniform-force kernel and never reads the field, so the field must be zero outside
     ///    the interior of `held` (the caller's contract: an immersed boundary spreads only
-    ///    inside its support, and `held` covers the support plus one plane).
+    ///    inside its support, and `held` covers the support plus one plane). The thread that
+    ///    ran the work then joins the sweep, claiming chunks from the far end of the list
+    ///    (`TeamClaims`).
+    ///
+    /// With a pool, each part is swept by a team of the pool's threads that claim chunks
+    /// from a shared list and wait for each other by spinning, not through rayon's
+    /// scheduler: in session 18's timelines at d0 = 32 a thread that ran out of chunks in a
+    /// rayon parallel loop fell asleep and woke 0.15–0.18 ms after the last chunk, and the
+    /// loop's halves left up to one 15-plane chunk (0.26 ms) of imbalance at the end of the
+    /// phase (docs/performance.md, session 18).
     ///
     /// Each population location is read and written by one node per step whatever the
     /// order of the nodes (AA pattern), every node takes the operations of [`Fluid::step`]
@@ -595,10 +618,16 @@ impl<T: Real> Fluid<T> {
         let pool = self.pool.clone().expect("checked above");
         let odd = self.odd;
         let times = pool.install(|| {
-            // Phase 1: the held planes, with the force field.
+            // Phase 1: the held planes, with the force field, on every thread.
             let vel = self.velocity_out((held.start, held.len));
             let ptr = SyncPtr(self.f.as_mut_ptr());
-            self.sweep_split_part(ptr, vel, body_force, odd, SplitPart::Held);
+            {
+                let this = &*self;
+                let ctx = this.step_ctx(ptr, vel, body_force, odd, &this.split.ring);
+                this.team.reset(this.split.held.len());
+                let order = &this.split.held;
+                run_team(threads, &|_| ctx.sweep_claimed(order, &this.team, false));
+            }
             let t1 = std::time::Instant::now();
             // Phase 2: the fluid is at the new time inside the held planes.
             self.odd = !odd;
@@ -611,15 +640,22 @@ impl<T: Real> Fluid<T> {
             let ptr = SyncPtr(self.f.as_mut_ptr());
             let (work_s, rest_s) = {
                 let this = &*self;
+                let ctx = this.step_ctx(ptr, None, body_force, odd, &this.split.ring);
+                this.team.reset(this.split.rest.len());
+                let order = &this.split.rest;
+                let (ctx, team) = (&ctx, &this.team);
                 rayon::join(
                     || {
                         let t = std::time::Instant::now();
                         work.concurrent(this, field.as_mut());
-                        t.elapsed().as_secs_f64()
+                        let work_s = t.elapsed().as_secs_f64();
+                        // Then chunks from the far end of the list, towards the others.
+                        ctx.sweep_claimed(order, team, true);
+                        work_s
                     },
                     || {
                         let t = std::time::Instant::now();
-                        this.sweep_split_part(ptr, None, body_force, odd, SplitPart::Rest);
+                        run_team(threads - 1, &|_| ctx.sweep_claimed(order, team, false));
                         t.elapsed().as_secs_f64()
                     },
                 )
@@ -765,7 +801,6 @@ impl<T: Real> Fluid<T> {
             lag: self.link_lag,
             // One thread: plain loops on the calling thread (rayon's global pool is never
             // used).
-            serial: self.config.threads == 1,
             prefetch_inputs: self.config.threads == 1,
         }
     }
@@ -1169,15 +1204,6 @@ simd_dispatch! {
     ) -> bool
 }
 
-/// Run `f(0..n)` serially, or in parallel on the current rayon pool.
-fn for_each_index(serial: bool, n: usize, f: impl Fn(usize) + Sync + Send) {
-    if serial {
-        (0..n).for_each(f);
-    } else {
-        (0..n).into_par_iter().for_each(f);
-    }
-}
-
 /// The two wall tables (after odd, after even), in the compact form
 /// ([`CompactEntry`], 28 B per link in f32 instead of 48, 40 instead of 72 in f64) when
 /// every entry has one: the Bouzidi and halfway rules with walls at rest, on a box of fewer
@@ -1559,8 +1585,10 @@ struct SplitPlan {
     /// Ring indices of the held planes' chunks.
     held: Vec<usize>,
     /// Ring indices of the other chunks, from the plane after the held span on around the
-    /// tube (so that one thread sweeping them in turn finds each chunk's left neighbour
-    /// done and takes that edge into its own stream).
+    /// tube. The sweeping threads claim them from the front, the coupling's thread from
+    /// the back once its work is done ([`TeamClaims`]): each thread then sweeps a
+    /// contiguous run of chunks and finds each chunk's neighbour on its side done, and
+    /// takes that edge into its own stream.
     rest: Vec<usize>,
 }
 
@@ -1578,8 +1606,8 @@ impl SplitPlan {
     /// The plan for `held` (2 ≤ len ≤ nz − 2, leaving no single plane on either side of the
     /// periodic seam, inside or outside: [`no_single_plane_pieces`]): the held planes in
     /// `threads` chunks, the others in `4·threads` (one thread is busy with the concurrent
-    /// work for part of the phase; smaller chunks let the other steal the tail), split at the
-    /// periodic seam.
+    /// work for part of the phase; smaller chunks keep the end of the phase balanced), split
+    /// at the periodic seam.
     fn plan(&mut self, held: PlaneSpan, nz: usize, threads: usize) {
         self.ring.clear();
         self.held.clear();
@@ -1664,8 +1692,8 @@ fn no_single_plane_pieces(mut held: PlaneSpan, nz: usize) -> Option<PlaneSpan> {
 /// * a chunk at its start, if the neighbour across the boundary is already done (one thread
 ///   sweeping the chunks in turn): the boundary's links join the chunk's own stream, one
 ///   plane plus one row behind its sweep front, while their inputs are in cache;
-/// * else the pass after the part's chunks (`StepCtx::sweep`), on all threads, as every
-///   edge plane was until session 15.
+/// * else the pass after the part's chunks (`StepCtx::untaken_boundaries`), shared by the
+///   team's threads, as every edge plane was until session 15.
 ///
 /// A chunk marks itself done (sequentially consistent) after its own links. Until session 15
 /// every edge plane waited for that pass, with its inputs out of cache: the plain step of the
@@ -1944,7 +1972,6 @@ struct StepCtx<'a, T: Real> {
     relax_u: UniformRelax<T>,
     magic: T,
     lag: usize,
-    serial: bool,
     /// Prefetch the inputs of the next row's wall links too (one thread; see
     /// `prefetch_entries`).
     prefetch_inputs: bool,
@@ -2072,20 +2099,39 @@ impl<T: Real> StepCtx<'_, T> {
         self.claims.finish(k);
     }
 
-    /// Sweep the ring chunks `order` (in parallel on the current pool unless serial; in
-    /// this order on one thread).
-    /// Then the boundaries no chunk took whose two chunks are done, in parallel (see
-    /// [`EdgeClaims`]).
+    /// One thread's share of a team sweep of the ring chunks `order`: chunks claimed one at
+    /// a time from the front of `order` (or from its back), until none is left; then, once
+    /// every chunk is done, the boundaries no chunk took (see [`EdgeClaims`]), shared with
+    /// the team.
+    fn sweep_claimed(&self, order: &[usize], team: &TeamClaims, from_back: bool) {
+        while let Some(i) = team.claim(from_back) {
+            self.sweep_chunk(order[i]);
+            team.finished(1);
+        }
+        team.wait_finished(order.len());
+        self.untaken_boundaries();
+    }
+
+    /// Sweep the ring chunks `order` on the calling thread, in this order, then the
+    /// boundaries no chunk took (one thread; a pool sweeps with [`StepCtx::sweep_claimed`]).
     fn sweep(&self, order: &[usize]) {
-        for_each_index(self.serial, order.len(), |c| self.sweep_chunk(order[c]));
+        for &k in order {
+            self.sweep_chunk(k);
+        }
+        self.untaken_boundaries();
+    }
+
+    /// The links of the boundaries whose two chunks are done and which nobody took yet (see
+    /// [`EdgeClaims`]); the threads of a team share them.
+    fn untaken_boundaries(&self) {
         let n = self.ring.len();
-        for_each_index(self.serial, n, |b| {
+        for b in 0..n {
             if self.claims.take_after(n, b) {
                 for z in boundary_planes(self.ring, b).into_iter().flatten() {
                     self.plane_walls(z);
                 }
             }
-        });
+        }
     }
 
     /// The links of plane `z`.
@@ -2456,6 +2502,98 @@ mod tests {
             compare::<f64>(1, wall, &spans);
         }
         compare::<f32>(1, WallRule::Bouzidi, &spans);
+    }
+
+    /// The plain step's team sweep (session 18) gives the populations of the one-thread
+    /// sweep bit for bit on 2, 3 and 5 threads (rings of 8, 12 and 12 chunks over 24
+    /// planes, claimed from both ends), with a force field and each wall rule, f32 and f64,
+    /// in both parities.
+    #[test]
+    fn team_sweep_is_the_one_thread_sweep() {
+        fn run<T: Real>(wall: WallRule) {
+            let geom = Geometry::tube(5.3, [0.31, 0.62], 24).unwrap();
+            let make = |threads: usize| {
+                let config = FluidConfig {
+                    tau: 0.9,
+                    wall,
+                    threads,
+                    ..FluidConfig::default()
+                };
+                let mut f = Fluid::<T>::new(geom.clone(), config).unwrap();
+                f.set_equilibrium(|x, y, _| [1e-3 * (x as f64 - 5.0), 0.0, 1e-3 * y as f64]);
+                local_force(&mut f, |z| z % 5 != 2);
+                f
+            };
+            let body = [0.0, 0.0, 1e-5];
+            let mut one = make(1);
+            let mut teams: Vec<Fluid<T>> = [2, 3, 5].into_iter().map(make).collect();
+            for step in 0..4 {
+                one.step(body);
+                for team in &mut teams {
+                    team.step(body);
+                    let threads = team.config().threads;
+                    // Chunks of at least two planes.
+                    assert_eq!(
+                        team.chunks.len(),
+                        (4 * threads).min(12),
+                        "{threads} threads"
+                    );
+                    let same = one
+                        .f
+                        .iter()
+                        .zip(&team.f)
+                        .all(|(a, b)| a.to_f64().to_bits() == b.to_f64().to_bits());
+                    assert!(same, "{} {wall:?}, {threads} threads, step {step}", T::NAME);
+                }
+            }
+        }
+        for wall in [WallRule::Bouzidi, WallRule::Halfway, WallRule::Cli] {
+            run::<f64>(wall);
+        }
+        run::<f32>(WallRule::Bouzidi);
+    }
+
+    /// Team claims hand every chunk out exactly once, the front claims in increasing and
+    /// the back claims in decreasing order, with three threads claiming at once (two from
+    /// the front, one from the back), over lists of 1 to 40 chunks; an empty list hands out
+    /// nothing, and `wait_finished` returns once every chunk is counted.
+    #[test]
+    fn team_claims_hand_out_every_chunk_once() {
+        let team = TeamClaims::default();
+        team.reset(0);
+        assert_eq!(team.claim(false), None);
+        assert_eq!(team.claim(true), None);
+        for len in 1..=40 {
+            team.reset(len);
+            let taken: Vec<Vec<usize>> = std::thread::scope(|s| {
+                let handles: Vec<_> = [false, false, true]
+                    .into_iter()
+                    .map(|back| {
+                        let team = &team;
+                        s.spawn(move || {
+                            let mut got = Vec::new();
+                            while let Some(i) = team.claim(back) {
+                                got.push(i);
+                                team.finished(1);
+                                std::hint::spin_loop();
+                            }
+                            team.wait_finished(len);
+                            got
+                        })
+                    })
+                    .collect();
+                handles.into_iter().map(|h| h.join().unwrap()).collect()
+            });
+            for (k, got) in taken.iter().enumerate() {
+                let ordered = got
+                    .windows(2)
+                    .all(|w| if k == 2 { w[0] > w[1] } else { w[0] < w[1] });
+                assert!(ordered, "len {len}, thread {k}: {got:?}");
+            }
+            let mut all: Vec<usize> = taken.concat();
+            all.sort_unstable();
+            assert_eq!(all, (0..len).collect::<Vec<_>>(), "len {len}");
+        }
     }
 
     /// `enable_collision_velocity`: after a step, every fluid node swept with the force field
@@ -2852,6 +2990,89 @@ mod tests {
                         assert_eq!(counts[z].load(SeqCst), 1, "{held:?}: plane {z}");
                     }
                 }
+            }
+        }
+    }
+}
+
+/// Runs `f(0)` … `f(n − 1)` as one rayon task each (a tree of joins: no allocation), on the
+/// current pool; the first on the calling thread.
+fn run_team(n: usize, f: &(impl Fn(usize) + Sync)) {
+    fn rec(lo: usize, hi: usize, f: &(impl Fn(usize) + Sync)) {
+        match hi - lo {
+            0 => {}
+            1 => f(lo),
+            len => {
+                let mid = lo + len / 2;
+                rayon::join(|| rec(lo, mid, f), || rec(mid, hi, f));
+            }
+        }
+    }
+    rec(0, n, f)
+}
+
+/// The chunks of one part of a team sweep ([`StepCtx::sweep_claimed`]): the front and the
+/// back of the part's list still unclaimed, packed in one word (front in the low half), and
+/// how many chunks are done.
+///
+/// A thread claims the next chunk with one compare-and-swap, sweeps it, counts it done, and
+/// when none is left waits (spinning, then yielding) until every chunk is done before the
+/// boundaries nobody took. No thread ever waits for a chunk nobody claimed, so a team
+/// member that never starts (its task not stolen: the calling thread then runs it after the
+/// others, with nothing left to claim) cannot deadlock the sweep; the values are those of
+/// any other order (module `kernel`: each population location is read and written by one
+/// node per step, and wall links commute).
+#[derive(Debug, Default)]
+struct TeamClaims {
+    ends: std::sync::atomic::AtomicU64,
+    done: std::sync::atomic::AtomicUsize,
+}
+
+impl TeamClaims {
+    /// A part of `len` chunks, none claimed (before the team starts: the pool's hand-off
+    /// orders these stores before its loads).
+    fn reset(&self, len: usize) {
+        self.ends.store((len as u64) << 32, Ordering::SeqCst);
+        self.done.store(0, Ordering::SeqCst);
+    }
+
+    /// The next unclaimed chunk from the front (or the back) of the list, if any.
+    fn claim(&self, from_back: bool) -> Option<usize> {
+        let mut cur = self.ends.load(Ordering::Relaxed);
+        loop {
+            let (front, back) = (cur & 0xffff_ffff, cur >> 32);
+            if front >= back {
+                return None;
+            }
+            let (next, got) = if from_back {
+                (front | ((back - 1) << 32), back - 1)
+            } else {
+                ((front + 1) | (back << 32), front)
+            };
+            match self
+                .ends
+                .compare_exchange_weak(cur, next, Ordering::AcqRel, Ordering::Relaxed)
+            {
+                Ok(_) => return Some(got as usize),
+                Err(now) => cur = now,
+            }
+        }
+    }
+
+    /// `n` more chunks are done (their writes happen before any load that sees this).
+    fn finished(&self, n: usize) {
+        self.done.fetch_add(n, Ordering::SeqCst);
+    }
+
+    /// Waits (spinning, then yielding) until `len` chunks are done.
+    fn wait_finished(&self, len: usize) {
+        let mut spins = 0u32;
+        while self.done.load(Ordering::SeqCst) < len {
+            if spins < 1 << 14 {
+                std::hint::spin_loop();
+                spins += 1;
+            } else {
+                std::thread::yield_now();
             }
         }
     }
