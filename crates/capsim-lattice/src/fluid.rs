@@ -280,16 +280,19 @@ impl<T: Real> Fluid<T> {
             std::env::var("CAPSIM_WIDE_WALLS").as_deref() == Ok("1"),
         );
         let (plane_rows, plane_links) = plane_index(&geom);
-        // One thread: one chunk; more: four chunks per thread (the links of a chunk's edge
-        // planes wait for a neighbour, see `EdgeClaims`). Session 17, the paper-size half tube
-        // (d0 = 32, 160 planes) on two threads, 40 alternated pairs of 20-step blocks in one
-        // process, five runs: 8 chunks against 4 took −0.074 to −0.145 ms of a 2.0–3.0 ms
-        // step (faster in 27–33 pairs of 40); 10, 12, 16 and 20 chunks were no faster than 4
-        // (so slower than 8); at d0 = 12 and 16 every count was within ±0.013 ms.
+        // One thread: one chunk; more: eight chunks per thread (the links of a chunk's edge
+        // planes wait for a neighbour, see `EdgeClaims`). Session 17, with rayon's parallel
+        // loop, the paper-size half tube (d0 = 32, 160 planes) on two threads, 40 alternated
+        // pairs of 20-step blocks in one process, five runs: 8 chunks against 4 took −0.074
+        // to −0.145 ms of a 2.0–3.0 ms step; 10–20 chunks were no faster than 8. Session 18,
+        // with the team's claims from both ends (the last chunks decide how long the first
+        // thread done waits for the other): 16 chunks against 8 took −0.19 and −0.21 ms of a
+        // 2.3–2.6 ms step (18 of 20 pairs, two runs in either order), 24 and 32 chunks were no
+        // faster than 16; at d0 = 16 −0.02 ms.
         let parts = if config.threads == 1 {
             1
         } else {
-            4 * config.threads
+            8 * config.threads
         };
         let mut chunks = Vec::new();
         split_planes(0..geom.nz, parts, &mut chunks);
@@ -2505,13 +2508,13 @@ mod tests {
     }
 
     /// The plain step's team sweep (session 18) gives the populations of the one-thread
-    /// sweep bit for bit on 2, 3 and 5 threads (rings of 8, 12 and 12 chunks over 24
+    /// sweep bit for bit on 2, 3 and 5 threads (rings of 16, 24 and 32 chunks over 64
     /// planes, claimed from both ends), with a force field and each wall rule, f32 and f64,
     /// in both parities.
     #[test]
     fn team_sweep_is_the_one_thread_sweep() {
         fn run<T: Real>(wall: WallRule) {
-            let geom = Geometry::tube(5.3, [0.31, 0.62], 24).unwrap();
+            let geom = Geometry::tube(5.3, [0.31, 0.62], 64).unwrap();
             let make = |threads: usize| {
                 let config = FluidConfig {
                     tau: 0.9,
@@ -2535,7 +2538,7 @@ mod tests {
                     // Chunks of at least two planes.
                     assert_eq!(
                         team.chunks.len(),
-                        (4 * threads).min(12),
+                        (8 * threads).min(32),
                         "{threads} threads"
                     );
                     let same = one
