@@ -2106,13 +2106,31 @@ impl<T: Real> StepCtx<'_, T> {
     /// a time from the front of `order` (or from its back), until none is left; then, once
     /// every chunk is done, the boundaries no chunk took (see [`EdgeClaims`]), shared with
     /// the team.
+    ///
+    /// A thread that panics in a chunk poisons the team, so that the others stop waiting for
+    /// that chunk and the join above hands the panic on (rather than every other thread
+    /// spinning forever; test `a_panicking_team_member_does_not_hang_the_step`).
     fn sweep_claimed(&self, order: &[usize], team: &TeamClaims, from_back: bool) {
+        struct PoisonOnUnwind<'a>(&'a TeamClaims);
+        impl Drop for PoisonOnUnwind<'_> {
+            fn drop(&mut self) {
+                if std::thread::panicking() {
+                    self.0.poisoned.store(true, Ordering::SeqCst);
+                }
+            }
+        }
+        let _poison = PoisonOnUnwind(team);
         while let Some(i) = team.claim(from_back) {
+            #[cfg(test)]
+            if team.panic_at.load(Ordering::SeqCst) == i {
+                panic!("test: a team member panics in chunk {i}");
+            }
             self.sweep_chunk(order[i]);
             team.finished(1);
         }
-        team.wait_finished(order.len());
-        self.untaken_boundaries();
+        if team.wait_finished(order.len()) {
+            self.untaken_boundaries();
+        }
     }
 
     /// Sweep the ring chunks `order` on the calling thread, in this order, then the
@@ -2556,6 +2574,58 @@ mod tests {
         run::<f32>(WallRule::Bouzidi);
     }
 
+    /// A team member that panics in a chunk makes the step panic on the caller's thread (the
+    /// others stop waiting for its chunk), in the plain step and in both parts of the split
+    /// step, instead of hanging; the fluid's next step (after the panic is caught) runs.
+    #[test]
+    fn a_panicking_team_member_does_not_hang_the_step() {
+        struct NoWork;
+        impl Overlap<f64> for NoWork {
+            fn after_held(&mut self, _: &Fluid<f64>) {}
+            fn concurrent(&mut self, _: &Fluid<f64>, _: Option<&mut [Vec<f64>; 3]>) {}
+        }
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let geom = Geometry::tube(5.3, [0.31, 0.62], 24).unwrap();
+            let config = FluidConfig {
+                tau: 0.9,
+                threads: 2,
+                ..FluidConfig::default()
+            };
+            let body = [0.0, 0.0, 1e-5];
+            let held = PlaneSpan { start: 5, len: 8 };
+            let mut outcomes = Vec::new();
+            // The plain step (12 chunks), the held part (2), the other planes (7); each
+            // index is a chunk of its list.
+            for (case, at) in [(0, 3), (0, 11), (1, 1), (2, 0), (2, 6)] {
+                let mut f = Fluid::<f64>::new(geom.clone(), config).unwrap();
+                let chunks = [f.chunks.len(), 2, 7][case];
+                assert!(at < chunks, "case {case}: chunk {at} of {chunks}");
+                f.team.panic_at.store(at, Ordering::SeqCst);
+                let step = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                    if case == 0 {
+                        f.step(body);
+                    } else {
+                        f.step_overlapped(body, held, &mut NoWork);
+                    }
+                }));
+                // The held part is the first team of a split step: a panic there (case 1)
+                // and one in the other planes (case 2) both reach the caller.
+                outcomes.push(step.is_err());
+                if case > 0 {
+                    assert_eq!((f.split.held.len(), f.split.rest.len()), (2, 7));
+                }
+                f.team.panic_at.store(usize::MAX, Ordering::SeqCst);
+                f.step(body);
+            }
+            tx.send(outcomes).unwrap();
+        });
+        let outcomes = rx
+            .recv_timeout(std::time::Duration::from_secs(60))
+            .expect("a panicking team member hung the step");
+        assert_eq!(outcomes, vec![true; 5]);
+    }
+
     /// Team claims hand every chunk out exactly once, the front claims in increasing and
     /// the back claims in decreasing order, with three threads claiming at once (two from
     /// the front, one from the back), over lists of 1 to 40 chunks; an empty list hands out
@@ -2580,7 +2650,7 @@ mod tests {
                                 team.finished(1);
                                 std::hint::spin_loop();
                             }
-                            team.wait_finished(len);
+                            assert!(team.wait_finished(len));
                             got
                         })
                     })
@@ -3025,10 +3095,27 @@ fn run_team(n: usize, f: &(impl Fn(usize) + Sync)) {
 /// others, with nothing left to claim) cannot deadlock the sweep; the values are those of
 /// any other order (module `kernel`: each population location is read and written by one
 /// node per step, and wall links commute).
-#[derive(Debug, Default)]
+#[derive(Debug)]
 struct TeamClaims {
     ends: std::sync::atomic::AtomicU64,
     done: std::sync::atomic::AtomicUsize,
+    /// A member panicked: nobody waits for the chunks any more.
+    poisoned: AtomicBool,
+    /// Tests: the list index of the chunk at which a member panics.
+    #[cfg(test)]
+    panic_at: std::sync::atomic::AtomicUsize,
+}
+
+impl Default for TeamClaims {
+    fn default() -> Self {
+        Self {
+            ends: Default::default(),
+            done: Default::default(),
+            poisoned: AtomicBool::new(false),
+            #[cfg(test)]
+            panic_at: std::sync::atomic::AtomicUsize::new(usize::MAX),
+        }
+    }
 }
 
 impl TeamClaims {
@@ -3037,6 +3124,7 @@ impl TeamClaims {
     fn reset(&self, len: usize) {
         self.ends.store((len as u64) << 32, Ordering::SeqCst);
         self.done.store(0, Ordering::SeqCst);
+        self.poisoned.store(false, Ordering::SeqCst);
     }
 
     /// The next unclaimed chunk from the front (or the back) of the list, if any.
@@ -3067,10 +3155,14 @@ impl TeamClaims {
         self.done.fetch_add(n, Ordering::SeqCst);
     }
 
-    /// Waits (spinning, then yielding) until `len` chunks are done.
-    fn wait_finished(&self, len: usize) {
+    /// Waits (spinning, then yielding) until `len` chunks are done: true, or false if a
+    /// member panicked meanwhile.
+    fn wait_finished(&self, len: usize) -> bool {
         let mut spins = 0u32;
         while self.done.load(Ordering::SeqCst) < len {
+            if self.poisoned.load(Ordering::SeqCst) {
+                return false;
+            }
             if spins < 1 << 14 {
                 std::hint::spin_loop();
                 spins += 1;
@@ -3078,5 +3170,6 @@ impl TeamClaims {
                 std::thread::yield_now();
             }
         }
+        true
     }
 }
