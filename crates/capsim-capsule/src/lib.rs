@@ -610,10 +610,10 @@ fn forces_and_spread<T: Real>(
 /// values, so the run is bit-identical to the plain step.
 ///
 /// Where the node evaluation runs (`evaluate_beside`): with a thread pool, in the concurrent
-/// phase, on the coupling's thread (its planes are rayon tasks, but since session 18 the
-/// other threads sweep as a team outside rayon's scheduler and do not take them; the
-/// coupling's thread joins the sweep once its work is done; the values are the same either
-/// way). Its nodes, the interior of the held planes, are
+/// phase, on the coupling's thread (its planes are rayon tasks; since session 18 the other
+/// threads sweep as a team that claims chunks outside rayon's scheduler, so they take such
+/// tasks only before or after their part of the sweep, and the coupling's thread joins the
+/// sweep once its work is done; the values are the same either way). Its nodes, the interior of the held planes, are
 /// final after the held sweep and nothing writes them meanwhile; evaluated between the two
 /// sweeps, both threads waited for it (0.33–0.35 ms of a 3.71–3.84 ms step at d0 = 32,
 /// session 12's code), while beside the sweep it costs the sweep only the bandwidth one

@@ -499,9 +499,9 @@ impl<T: Real> Fluid<T> {
     /// (lattice units) plus the per-node field if enabled.
     ///
     /// The sweep and the wall pass run inside one visit of the thread pool, as a team
-    /// (`TeamClaims`: the first thread claims chunks from the front of the ring, the last
-    /// from the back, so each sweeps a contiguous run); with one thread they run on the
-    /// calling thread (no hand-off at all).
+    /// (`TeamClaims`: the last thread claims chunks from the back of the ring, the others
+    /// from the front, so with two threads each sweeps a contiguous run); with one thread
+    /// they run on the calling thread (no hand-off at all).
     pub fn step(&mut self, body_force: [f64; 3]) {
         let t0 = self.timing.is_some().then(std::time::Instant::now);
         // The populations are written through this pointer only (taken from &mut self).
@@ -518,7 +518,7 @@ impl<T: Real> Fluid<T> {
                 this.team.reset(this.chunk_order.len());
                 let (order, team) = (&this.chunk_order, &this.team);
                 run_team(threads, &|i| {
-                    ctx.sweep_claimed(order, team, i == threads - 1)
+                    ctx.sweep_claimed(order, team, i == threads - 1);
                 });
             } else {
                 ctx.sweep(&this.chunk_order);
@@ -629,7 +629,9 @@ impl<T: Real> Fluid<T> {
                 let ctx = this.step_ctx(ptr, vel, body_force, odd, &this.split.ring);
                 this.team.reset(this.split.held.len());
                 let order = &this.split.held;
-                run_team(threads, &|_| ctx.sweep_claimed(order, &this.team, false));
+                run_team(threads, &|_| {
+                    ctx.sweep_claimed(order, &this.team, false);
+                });
             }
             let t1 = std::time::Instant::now();
             // Phase 2: the fluid is at the new time inside the held planes.
@@ -645,23 +647,32 @@ impl<T: Real> Fluid<T> {
                 let this = &*self;
                 let ctx = this.step_ctx(ptr, None, body_force, odd, &this.split.ring);
                 this.team.reset(this.split.rest.len());
+                // The work's thread sweeps only from the back, after its work: a sweeping
+                // task that it picks up while the work waits inside one of its own rayon
+                // loops (three or more threads) returns at once.
+                this.team.set_reserved(rayon::current_thread_index());
                 let order = &this.split.rest;
                 let (ctx, team) = (&ctx, &this.team);
-                rayon::join(
+                let ((work_s, work_side), sweep_side) = rayon::join(
                     || {
                         let t = std::time::Instant::now();
                         work.concurrent(this, field.as_mut());
                         let work_s = t.elapsed().as_secs_f64();
                         // Then chunks from the far end of the list, towards the others.
-                        ctx.sweep_claimed(order, team, true);
-                        work_s
+                        let swept = ctx.sweep_claimed(order, team, true) > 0;
+                        (work_s, swept.then(std::time::Instant::now))
                     },
                     || {
-                        let t = std::time::Instant::now();
-                        run_team(threads - 1, &|_| ctx.sweep_claimed(order, team, false));
-                        t.elapsed().as_secs_f64()
+                        run_team(threads - 1, &|_| {
+                            ctx.sweep_claimed(order, team, false);
+                        });
+                        std::time::Instant::now()
                     },
-                )
+                );
+                // The sweep ends with the later of the two sides' sweeps (the work's side
+                // sweeps every chunk itself when the other side's task starts late).
+                let end = work_side.map_or(sweep_side, |w| w.max(sweep_side));
+                (work_s, (end - t2).as_secs_f64())
             };
             self.force_field = field;
             let t3 = std::time::Instant::now();
@@ -802,8 +813,7 @@ impl<T: Real> Fluid<T> {
             },
             magic: self.magic,
             lag: self.link_lag,
-            // One thread: plain loops on the calling thread (rayon's global pool is never
-            // used).
+            // One thread: nothing else competes for the memory bandwidth.
             prefetch_inputs: self.config.threads == 1,
         }
     }
@@ -1589,9 +1599,9 @@ struct SplitPlan {
     held: Vec<usize>,
     /// Ring indices of the other chunks, from the plane after the held span on around the
     /// tube. The sweeping threads claim them from the front, the coupling's thread from
-    /// the back once its work is done ([`TeamClaims`]): each thread then sweeps a
-    /// contiguous run of chunks and finds each chunk's neighbour on its side done, and
-    /// takes that edge into its own stream.
+    /// the back once its work is done ([`TeamClaims`]): with two threads each then sweeps a
+    /// contiguous run of chunks, finds each chunk's neighbour on its side done and takes
+    /// that edge into its own stream (with more, the front claims interleave).
     rest: Vec<usize>,
 }
 
@@ -2000,7 +2010,7 @@ impl<T: Real> StepCtx<'_, T> {
     /// planes need the neighbouring chunks, and [`EdgeClaims`] decides who applies them:
     /// this chunk in the same stream if a neighbour is done before it starts (a boundary
     /// past the periodic seam after the stream), else the pass after the part's chunks
-    /// ([`StepCtx::sweep`]).
+    /// ([`StepCtx::untaken_boundaries`]).
     fn sweep_chunk(&self, k: usize) {
         let planes = self.ring[k].clone();
         let nz = self.plane_links.len() - 1;
@@ -2110,7 +2120,8 @@ impl<T: Real> StepCtx<'_, T> {
     /// A thread that panics in a chunk poisons the team, so that the others stop waiting for
     /// that chunk and the join above hands the panic on (rather than every other thread
     /// spinning forever; test `a_panicking_team_member_does_not_hang_the_step`).
-    fn sweep_claimed(&self, order: &[usize], team: &TeamClaims, from_back: bool) {
+    /// Returns how many chunks this thread swept.
+    fn sweep_claimed(&self, order: &[usize], team: &TeamClaims, from_back: bool) -> usize {
         struct PoisonOnUnwind<'a>(&'a TeamClaims);
         impl Drop for PoisonOnUnwind<'_> {
             fn drop(&mut self) {
@@ -2119,7 +2130,11 @@ impl<T: Real> StepCtx<'_, T> {
                 }
             }
         }
+        if !from_back && team.is_reserved(rayon::current_thread_index()) {
+            return 0;
+        }
         let _poison = PoisonOnUnwind(team);
+        let mut swept = 0;
         while let Some(i) = team.claim(from_back) {
             #[cfg(test)]
             if team.panic_at.load(Ordering::SeqCst) == i {
@@ -2127,10 +2142,14 @@ impl<T: Real> StepCtx<'_, T> {
             }
             self.sweep_chunk(order[i]);
             team.finished(1);
+            swept += 1;
         }
-        if team.wait_finished(order.len()) {
+        // A member that claimed nothing has nothing to wait for: every chunk was claimed
+        // by members that wait, and the last of them to see all done takes the edges.
+        if swept > 0 && team.wait_finished(order.len()) {
             self.untaken_boundaries();
         }
+        swept
     }
 
     /// Sweep the ring chunks `order` on the calling thread, in this order, then the
@@ -2667,6 +2686,14 @@ mod tests {
             all.sort_unstable();
             assert_eq!(all, (0..len).collect::<Vec<_>>(), "len {len}");
         }
+        // The reserved thread (the split step's work thread) until the next reset.
+        team.set_reserved(Some(3));
+        assert!(team.is_reserved(Some(3)));
+        assert!(!team.is_reserved(Some(0)) && !team.is_reserved(None));
+        team.set_reserved(Some(0));
+        assert!(team.is_reserved(Some(0)) && !team.is_reserved(Some(3)));
+        team.reset(4);
+        assert!(!team.is_reserved(Some(0)));
     }
 
     /// `enable_collision_velocity`: after a step, every fluid node swept with the force field
@@ -2962,7 +2989,8 @@ mod tests {
         })
     }
 
-    /// The pass after a part's chunks ([`StepCtx::sweep`]), as [`sweep_claims`] counts.
+    /// The pass after a part's chunks ([`StepCtx::untaken_boundaries`]), as [`sweep_claims`]
+    /// counts.
     fn sweep_claims_after(
         ring: &[Range<usize>],
         claims: &EdgeClaims,
@@ -3084,6 +3112,10 @@ fn run_team(n: usize, f: &(impl Fn(usize) + Sync)) {
     rec(0, n, f)
 }
 
+/// How long a team member spins before it yields its core while waiting for the others'
+/// chunks ([`TeamClaims::wait_finished`]): a few of the d0 = 32 chunks' edges take this long.
+const SPIN_BEFORE_YIELD: std::time::Duration = std::time::Duration::from_micros(50);
+
 /// The chunks of one part of a team sweep ([`StepCtx::sweep_claimed`]): the front and the
 /// back of the part's list still unclaimed, packed in one word (front in the low half), and
 /// how many chunks are done.
@@ -3101,6 +3133,9 @@ struct TeamClaims {
     done: std::sync::atomic::AtomicUsize,
     /// A member panicked: nobody waits for the chunks any more.
     poisoned: AtomicBool,
+    /// The pool index (+ 1; 0: none) of the thread that claims only from the back (the
+    /// split step's work thread).
+    reserved: std::sync::atomic::AtomicUsize,
     /// Tests: the list index of the chunk at which a member panics.
     #[cfg(test)]
     panic_at: std::sync::atomic::AtomicUsize,
@@ -3112,6 +3147,7 @@ impl Default for TeamClaims {
             ends: Default::default(),
             done: Default::default(),
             poisoned: AtomicBool::new(false),
+            reserved: Default::default(),
             #[cfg(test)]
             panic_at: std::sync::atomic::AtomicUsize::new(usize::MAX),
         }
@@ -3122,9 +3158,22 @@ impl TeamClaims {
     /// A part of `len` chunks, none claimed (before the team starts: the pool's hand-off
     /// orders these stores before its loads).
     fn reset(&self, len: usize) {
+        debug_assert!(len < 1 << 32, "a list of {len} chunks");
         self.ends.store((len as u64) << 32, Ordering::SeqCst);
         self.done.store(0, Ordering::SeqCst);
         self.poisoned.store(false, Ordering::SeqCst);
+        self.reserved.store(0, Ordering::SeqCst);
+    }
+
+    /// Reserves pool thread `index` for claims from the back (until the next reset).
+    fn set_reserved(&self, index: Option<usize>) {
+        self.reserved
+            .store(index.map_or(0, |i| i + 1), Ordering::SeqCst);
+    }
+
+    /// Whether pool thread `index` is reserved for claims from the back.
+    fn is_reserved(&self, index: Option<usize>) -> bool {
+        index.is_some_and(|i| self.reserved.load(Ordering::SeqCst) == i + 1)
     }
 
     /// The next unclaimed chunk from the front (or the back) of the list, if any.
@@ -3157,18 +3206,25 @@ impl TeamClaims {
 
     /// Waits (spinning, then yielding) until `len` chunks are done: true, or false if a
     /// member panicked meanwhile.
+    ///
+    /// The spinning lasts at most [`SPIN_BEFORE_YIELD`]: where the pool has more threads
+    /// than the machine has free cores, the thread it waits for may need this one's core.
     fn wait_finished(&self, len: usize) -> bool {
         let mut spins = 0u32;
+        let mut since: Option<std::time::Instant> = None;
         while self.done.load(Ordering::SeqCst) < len {
             if self.poisoned.load(Ordering::SeqCst) {
                 return false;
             }
-            if spins < 1 << 14 {
-                std::hint::spin_loop();
-                spins += 1;
-            } else {
-                std::thread::yield_now();
+            spins = spins.wrapping_add(1);
+            if spins.is_multiple_of(64) {
+                let start = *since.get_or_insert_with(std::time::Instant::now);
+                if start.elapsed() > SPIN_BEFORE_YIELD {
+                    std::thread::yield_now();
+                    continue;
+                }
             }
+            std::hint::spin_loop();
         }
         true
     }
