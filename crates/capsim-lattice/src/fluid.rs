@@ -165,7 +165,8 @@ pub struct Fluid<T: Real> {
     chunk_order: Vec<usize>,
     /// Who applies the links of the chunks' edge planes in the sweep in progress.
     claims: EdgeClaims,
-    /// Which chunks of the part in progress are claimed and done (the split step's team).
+    /// Which chunks of the part in progress are claimed and done (the team sweeps of the
+    /// plain and the split step, with a pool).
     team: TeamClaims,
     /// Work lists of a split step, rebuilt in place each split step (capacity reserved at
     /// construction, so no allocation in the time-step loop).
@@ -1823,6 +1824,141 @@ fn split_planes(planes: Range<usize>, parts: usize, out: &mut Vec<Range<usize>>)
     }
 }
 
+/// Runs `f(0)` … `f(n − 1)` as one rayon task each (a tree of joins: no allocation), on the
+/// current pool; the first on the calling thread.
+fn run_team(n: usize, f: &(impl Fn(usize) + Sync)) {
+    fn rec(lo: usize, hi: usize, f: &(impl Fn(usize) + Sync)) {
+        match hi - lo {
+            0 => {}
+            1 => f(lo),
+            len => {
+                let mid = lo + len / 2;
+                rayon::join(|| rec(lo, mid, f), || rec(mid, hi, f));
+            }
+        }
+    }
+    rec(0, n, f)
+}
+
+/// How long a team member spins before it yields its core while waiting for the others'
+/// chunks ([`TeamClaims::wait_finished`]): a few of the d0 = 32 chunks' edges take this long.
+const SPIN_BEFORE_YIELD: std::time::Duration = std::time::Duration::from_micros(50);
+
+/// The chunks of one part of a team sweep ([`StepCtx::sweep_claimed`]): the front and the
+/// back of the part's list still unclaimed, packed in one word (front in the low half), and
+/// how many chunks are done.
+///
+/// A thread claims the next chunk with one compare-and-swap, sweeps it, counts it done, and
+/// when none is left waits (spinning, then yielding) until every chunk is done before the
+/// boundaries nobody took. No thread ever waits for a chunk nobody claimed, so a team
+/// member that never starts (its task not stolen: the calling thread then runs it after the
+/// others, with nothing left to claim) cannot deadlock the sweep; the values are those of
+/// any other order (module `kernel`: each population location is read and written by one
+/// node per step, and wall links commute).
+#[derive(Debug)]
+struct TeamClaims {
+    ends: std::sync::atomic::AtomicU64,
+    done: std::sync::atomic::AtomicUsize,
+    /// A member panicked: nobody waits for the chunks any more.
+    poisoned: AtomicBool,
+    /// The pool index (+ 1; 0: none) of the thread that claims only from the back (the
+    /// split step's work thread).
+    reserved: std::sync::atomic::AtomicUsize,
+    /// Tests: the list index of the chunk at which a member panics.
+    #[cfg(test)]
+    panic_at: std::sync::atomic::AtomicUsize,
+}
+
+impl Default for TeamClaims {
+    fn default() -> Self {
+        Self {
+            ends: Default::default(),
+            done: Default::default(),
+            poisoned: AtomicBool::new(false),
+            reserved: Default::default(),
+            #[cfg(test)]
+            panic_at: std::sync::atomic::AtomicUsize::new(usize::MAX),
+        }
+    }
+}
+
+impl TeamClaims {
+    /// A part of `len` chunks, none claimed (before the team starts: the pool's hand-off
+    /// orders these stores before its loads).
+    fn reset(&self, len: usize) {
+        debug_assert!(len < 1 << 32, "a list of {len} chunks");
+        self.ends.store((len as u64) << 32, Ordering::SeqCst);
+        self.done.store(0, Ordering::SeqCst);
+        self.poisoned.store(false, Ordering::SeqCst);
+        self.reserved.store(0, Ordering::SeqCst);
+    }
+
+    /// Reserves pool thread `index` for claims from the back (until the next reset).
+    fn set_reserved(&self, index: Option<usize>) {
+        self.reserved
+            .store(index.map_or(0, |i| i + 1), Ordering::SeqCst);
+    }
+
+    /// Whether pool thread `index` is reserved for claims from the back.
+    fn is_reserved(&self, index: Option<usize>) -> bool {
+        index.is_some_and(|i| self.reserved.load(Ordering::SeqCst) == i + 1)
+    }
+
+    /// The next unclaimed chunk from the front (or the back) of the list, if any.
+    fn claim(&self, from_back: bool) -> Option<usize> {
+        let mut cur = self.ends.load(Ordering::Relaxed);
+        loop {
+            let (front, back) = (cur & 0xffff_ffff, cur >> 32);
+            if front >= back {
+                return None;
+            }
+            let (next, got) = if from_back {
+                (front | ((back - 1) << 32), back - 1)
+            } else {
+                ((front + 1) | (back << 32), front)
+            };
+            match self
+                .ends
+                .compare_exchange_weak(cur, next, Ordering::AcqRel, Ordering::Relaxed)
+            {
+                Ok(_) => return Some(got as usize),
+                Err(now) => cur = now,
+            }
+        }
+    }
+
+    /// One more chunk is done (its writes happen before any load that sees this).
+    fn finish_one(&self) {
+        self.done.fetch_add(1, Ordering::SeqCst);
+    }
+
+    /// Waits (spinning, then yielding) until `len` chunks are done: true, or false if a
+    /// member panicked meanwhile.
+    ///
+    /// The spinning lasts at most [`SPIN_BEFORE_YIELD`]: where the pool has more threads
+    /// than the machine has free cores, the thread it waits for may need this one's core.
+    fn wait_finished(&self, len: usize) -> bool {
+        // The clock is read every 64 spins, from the first of them on.
+        let (mut spins, mut since, mut yielding) = (0u32, None, false);
+        while self.done.load(Ordering::SeqCst) < len {
+            if self.poisoned.load(Ordering::SeqCst) {
+                return false;
+            }
+            if yielding {
+                std::thread::yield_now();
+                continue;
+            }
+            spins = spins.wrapping_add(1);
+            if spins.is_multiple_of(64) {
+                let start: std::time::Instant = *since.get_or_insert_with(std::time::Instant::now);
+                yielding = start.elapsed() > SPIN_BEFORE_YIELD;
+            }
+            std::hint::spin_loop();
+        }
+        true
+    }
+}
+
 /// Per plane z, the first row and the first wall link of the plane (nz + 1 entries each;
 /// rows are in plane order, links in node order).
 fn plane_index(geom: &Geometry) -> (Vec<usize>, Vec<usize>) {
@@ -2141,7 +2277,7 @@ impl<T: Real> StepCtx<'_, T> {
                 panic!("test: a team member panics in chunk {i}");
             }
             self.sweep_chunk(order[i]);
-            team.finished(1);
+            team.finish_one();
             swept += 1;
         }
         // A member that claimed nothing has nothing to wait for: every chunk was claimed
@@ -2666,7 +2802,7 @@ mod tests {
                             let mut got = Vec::new();
                             while let Some(i) = team.claim(back) {
                                 got.push(i);
-                                team.finished(1);
+                                team.finish_one();
                                 std::hint::spin_loop();
                             }
                             assert!(team.wait_finished(len));
@@ -3093,139 +3229,5 @@ mod tests {
                 }
             }
         }
-    }
-}
-
-/// Runs `f(0)` … `f(n − 1)` as one rayon task each (a tree of joins: no allocation), on the
-/// current pool; the first on the calling thread.
-fn run_team(n: usize, f: &(impl Fn(usize) + Sync)) {
-    fn rec(lo: usize, hi: usize, f: &(impl Fn(usize) + Sync)) {
-        match hi - lo {
-            0 => {}
-            1 => f(lo),
-            len => {
-                let mid = lo + len / 2;
-                rayon::join(|| rec(lo, mid, f), || rec(mid, hi, f));
-            }
-        }
-    }
-    rec(0, n, f)
-}
-
-/// How long a team member spins before it yields its core while waiting for the others'
-/// chunks ([`TeamClaims::wait_finished`]): a few of the d0 = 32 chunks' edges take this long.
-const SPIN_BEFORE_YIELD: std::time::Duration = std::time::Duration::from_micros(50);
-
-/// The chunks of one part of a team sweep ([`StepCtx::sweep_claimed`]): the front and the
-/// back of the part's list still unclaimed, packed in one word (front in the low half), and
-/// how many chunks are done.
-///
-/// A thread claims the next chunk with one compare-and-swap, sweeps it, counts it done, and
-/// when none is left waits (spinning, then yielding) until every chunk is done before the
-/// boundaries nobody took. No thread ever waits for a chunk nobody claimed, so a team
-/// member that never starts (its task not stolen: the calling thread then runs it after the
-/// others, with nothing left to claim) cannot deadlock the sweep; the values are those of
-/// any other order (module `kernel`: each population location is read and written by one
-/// node per step, and wall links commute).
-#[derive(Debug)]
-struct TeamClaims {
-    ends: std::sync::atomic::AtomicU64,
-    done: std::sync::atomic::AtomicUsize,
-    /// A member panicked: nobody waits for the chunks any more.
-    poisoned: AtomicBool,
-    /// The pool index (+ 1; 0: none) of the thread that claims only from the back (the
-    /// split step's work thread).
-    reserved: std::sync::atomic::AtomicUsize,
-    /// Tests: the list index of the chunk at which a member panics.
-    #[cfg(test)]
-    panic_at: std::sync::atomic::AtomicUsize,
-}
-
-impl Default for TeamClaims {
-    fn default() -> Self {
-        Self {
-            ends: Default::default(),
-            done: Default::default(),
-            poisoned: AtomicBool::new(false),
-            reserved: Default::default(),
-            #[cfg(test)]
-            panic_at: std::sync::atomic::AtomicUsize::new(usize::MAX),
-        }
-    }
-}
-
-impl TeamClaims {
-    /// A part of `len` chunks, none claimed (before the team starts: the pool's hand-off
-    /// orders these stores before its loads).
-    fn reset(&self, len: usize) {
-        debug_assert!(len < 1 << 32, "a list of {len} chunks");
-        self.ends.store((len as u64) << 32, Ordering::SeqCst);
-        self.done.store(0, Ordering::SeqCst);
-        self.poisoned.store(false, Ordering::SeqCst);
-        self.reserved.store(0, Ordering::SeqCst);
-    }
-
-    /// Reserves pool thread `index` for claims from the back (until the next reset).
-    fn set_reserved(&self, index: Option<usize>) {
-        self.reserved
-            .store(index.map_or(0, |i| i + 1), Ordering::SeqCst);
-    }
-
-    /// Whether pool thread `index` is reserved for claims from the back.
-    fn is_reserved(&self, index: Option<usize>) -> bool {
-        index.is_some_and(|i| self.reserved.load(Ordering::SeqCst) == i + 1)
-    }
-
-    /// The next unclaimed chunk from the front (or the back) of the list, if any.
-    fn claim(&self, from_back: bool) -> Option<usize> {
-        let mut cur = self.ends.load(Ordering::Relaxed);
-        loop {
-            let (front, back) = (cur & 0xffff_ffff, cur >> 32);
-            if front >= back {
-                return None;
-            }
-            let (next, got) = if from_back {
-                (front | ((back - 1) << 32), back - 1)
-            } else {
-                ((front + 1) | (back << 32), front)
-            };
-            match self
-                .ends
-                .compare_exchange_weak(cur, next, Ordering::AcqRel, Ordering::Relaxed)
-            {
-                Ok(_) => return Some(got as usize),
-                Err(now) => cur = now,
-            }
-        }
-    }
-
-    /// `n` more chunks are done (their writes happen before any load that sees this).
-    fn finished(&self, n: usize) {
-        self.done.fetch_add(n, Ordering::SeqCst);
-    }
-
-    /// Waits (spinning, then yielding) until `len` chunks are done: true, or false if a
-    /// member panicked meanwhile.
-    ///
-    /// The spinning lasts at most [`SPIN_BEFORE_YIELD`]: where the pool has more threads
-    /// than the machine has free cores, the thread it waits for may need this one's core.
-    fn wait_finished(&self, len: usize) -> bool {
-        let mut spins = 0u32;
-        let mut since: Option<std::time::Instant> = None;
-        while self.done.load(Ordering::SeqCst) < len {
-            if self.poisoned.load(Ordering::SeqCst) {
-                return false;
-            }
-            spins = spins.wrapping_add(1);
-            if spins.is_multiple_of(64) {
-                let start = *since.get_or_insert_with(std::time::Instant::now);
-                if start.elapsed() > SPIN_BEFORE_YIELD {
-                    std::thread::yield_now();
-                    continue;
-                }
-            }
-            std::hint::spin_loop();
-        }
-        true
     }
 }
