@@ -1619,9 +1619,13 @@ impl SplitPlan {
 
     /// The plan for `held` (2 ≤ len ≤ nz − 2, leaving no single plane on either side of the
     /// periodic seam, inside or outside: [`no_single_plane_pieces`]): the held planes in
-    /// `threads` chunks, the others in `4·threads` (one thread is busy with the concurrent
+    /// `threads` chunks, the others in `8·threads` (one thread is busy with the concurrent
     /// work for part of the phase; smaller chunks keep the end of the phase balanced), split
-    /// at the periodic seam.
+    /// at the periodic seam. Session 19's timelines at d0 = 32 (122 other planes in 8 chunks
+    /// of 15, about 0.3 ms each) had the two threads end that phase 0.18 ms apart (median
+    /// of 60 steps); with the team leaving together ([`TeamClaims::leave_together`]), 16
+    /// and 24 chunks took −0.16 to −0.24 ms of a 2.9–3.9 ms coupled step against 8 in two
+    /// runs of 40 alternated rounds (28–30 of 40 faster), 32 chunks −0.12 ms.
     fn plan(&mut self, held: PlaneSpan, nz: usize, threads: usize) {
         self.ring.clear();
         self.held.clear();
@@ -1641,7 +1645,7 @@ impl SplitPlan {
             split_planes(p.clone(), (threads * p.len()).div_ceil(ht), &mut self.ring);
         }
         // One thread: one chunk per piece.
-        let rest_parts = if threads == 1 { 1 } else { 4 * threads };
+        let rest_parts = if threads == 1 { 1 } else { 8 * threads };
         for p in rp.iter().filter(|p| !p.is_empty()) {
             split_planes(
                 p.clone(),
@@ -1859,6 +1863,10 @@ const SPIN_BEFORE_YIELD: std::time::Duration = std::time::Duration::from_micros(
 struct TeamClaims {
     ends: std::sync::atomic::AtomicU64,
     done: std::sync::atomic::AtomicUsize,
+    /// Members that claimed a chunk (each counts itself before its first claim), and how
+    /// many of them are through the boundary pass ([`TeamClaims::leave_together`]).
+    members: std::sync::atomic::AtomicUsize,
+    left: std::sync::atomic::AtomicUsize,
     /// A member panicked: nobody waits for the chunks any more.
     poisoned: AtomicBool,
     /// The pool index (+ 1; 0: none) of the thread that claims only from the back (the
@@ -1874,6 +1882,8 @@ impl Default for TeamClaims {
         Self {
             ends: Default::default(),
             done: Default::default(),
+            members: Default::default(),
+            left: Default::default(),
             poisoned: AtomicBool::new(false),
             reserved: Default::default(),
             #[cfg(test)]
@@ -1889,6 +1899,8 @@ impl TeamClaims {
         debug_assert!(len < 1 << 32, "a list of {len} chunks");
         self.ends.store((len as u64) << 32, Ordering::SeqCst);
         self.done.store(0, Ordering::SeqCst);
+        self.members.store(0, Ordering::SeqCst);
+        self.left.store(0, Ordering::SeqCst);
         self.poisoned.store(false, Ordering::SeqCst);
         self.reserved.store(0, Ordering::SeqCst);
     }
@@ -1902,6 +1914,19 @@ impl TeamClaims {
     /// Whether pool thread `index` is reserved for claims from the back.
     fn is_reserved(&self, index: Option<usize>) -> bool {
         index.is_some_and(|i| self.reserved.load(Ordering::SeqCst) == i + 1)
+    }
+
+    /// [`TeamClaims::claim`] by a member that counts itself among the team's members
+    /// first when `first` (its first claim: counted even if it gets nothing).
+    fn claim_counted(&self, from_back: bool, first: bool) -> Option<usize> {
+        if first {
+            self.members.fetch_add(1, Ordering::SeqCst);
+        }
+        let got = self.claim(from_back);
+        if first && got.is_none() {
+            self.members.fetch_sub(1, Ordering::SeqCst);
+        }
+        got
     }
 
     /// The next unclaimed chunk from the front (or the back) of the list, if any.
@@ -1938,9 +1963,27 @@ impl TeamClaims {
     /// The spinning lasts at most [`SPIN_BEFORE_YIELD`]: where the pool has more threads
     /// than the machine has free cores, the thread it waits for may need this one's core.
     fn wait_finished(&self, len: usize) -> bool {
+        self.wait_until(|| self.done.load(Ordering::SeqCst) >= len)
+    }
+
+    /// A member that claimed chunks is through its boundary pass; waits (as
+    /// [`TeamClaims::wait_finished`]) until every member that claimed is. The members then
+    /// return within a microsecond of each other, so the thread that waits for the team's
+    /// tasks in `rayon::join` never waits long: one that waited there while another member
+    /// finished the boundaries (15–20 µs at d0 = 32) fell asleep and woke 50–55 µs after
+    /// the last member returned (session 19's timelines). Call after
+    /// `wait_finished(len)` returned true: every member has then counted itself.
+    fn leave_together(&self) -> bool {
+        self.left.fetch_add(1, Ordering::SeqCst);
+        self.wait_until(|| self.left.load(Ordering::SeqCst) >= self.members.load(Ordering::SeqCst))
+    }
+
+    /// Spins (then yields, past [`SPIN_BEFORE_YIELD`]) until `ready()`: true, or false if a
+    /// member panicked meanwhile.
+    fn wait_until(&self, ready: impl Fn() -> bool) -> bool {
         // The clock is read every 64 spins, from the first of them on.
         let (mut spins, mut since, mut yielding) = (0u32, None, false);
-        while self.done.load(Ordering::SeqCst) < len {
+        while !ready() {
             if self.poisoned.load(Ordering::SeqCst) {
                 return false;
             }
@@ -2271,7 +2314,7 @@ impl<T: Real> StepCtx<'_, T> {
         }
         let _poison = PoisonOnUnwind(team);
         let mut swept = 0;
-        while let Some(i) = team.claim(from_back) {
+        while let Some(i) = team.claim_counted(from_back, swept == 0) {
             #[cfg(test)]
             if team.panic_at.load(Ordering::SeqCst) == i {
                 panic!("test: a team member panics in chunk {i}");
@@ -2284,6 +2327,7 @@ impl<T: Real> StepCtx<'_, T> {
         // by members that wait, and the last of them to see all done takes the edges.
         if swept > 0 && team.wait_finished(order.len()) {
             self.untaken_boundaries();
+            team.leave_together();
         }
         swept
     }
@@ -2830,6 +2874,63 @@ mod tests {
         assert!(team.is_reserved(Some(0)) && !team.is_reserved(Some(3)));
         team.reset(4);
         assert!(!team.is_reserved(Some(0)));
+    }
+
+    /// The members that claimed chunks leave together: none returns from
+    /// `leave_together` before the slowest member (here one that sleeps 30 ms in its
+    /// boundary pass) has entered it, and a thread that claimed nothing is not waited for.
+    #[test]
+    fn team_members_leave_together() {
+        let team = TeamClaims::default();
+        for len in [2, 3, 7] {
+            team.reset(len);
+            let (late, sleeper_entered) = (AtomicBool::new(false), AtomicBool::new(false));
+            // Member 0 claims first, member 1 second; then both claim freely.
+            let claimed = [AtomicBool::new(false), AtomicBool::new(false)];
+            let left_early: Vec<bool> = std::thread::scope(|s| {
+                let handles: Vec<_> = (0..3)
+                    .map(|k| {
+                        let (team, late, entered) = (&team, &late, &sleeper_entered);
+                        let claimed = &claimed;
+                        s.spawn(move || {
+                            if k == 2 {
+                                // Starts after every chunk is claimed: claims nothing.
+                                while team.done.load(Ordering::SeqCst) < len {
+                                    std::hint::spin_loop();
+                                }
+                                assert_eq!(team.claim_counted(false, true), None);
+                                return false;
+                            }
+                            let mut swept = 0;
+                            if k == 1 {
+                                while !claimed[0].load(Ordering::SeqCst) {
+                                    std::hint::spin_loop();
+                                }
+                            }
+                            while let Some(_i) = team.claim_counted(k == 1, swept == 0) {
+                                swept += 1;
+                                claimed[k].store(true, Ordering::SeqCst);
+                                while k == 0 && !claimed[1].load(Ordering::SeqCst) {
+                                    std::hint::spin_loop();
+                                }
+                                team.finish_one();
+                            }
+                            assert!(swept > 0, "member {k} got no chunk of {len}");
+                            assert!(team.wait_finished(len));
+                            if k == 1 && !late.swap(true, Ordering::SeqCst) {
+                                std::thread::sleep(std::time::Duration::from_millis(30));
+                                entered.store(true, Ordering::SeqCst);
+                            }
+                            assert!(team.leave_together());
+                            !entered.load(Ordering::SeqCst)
+                        })
+                    })
+                    .collect();
+                handles.into_iter().map(|h| h.join().unwrap()).collect()
+            });
+            assert_eq!(left_early, [false; 3], "len {len}");
+            assert_eq!(team.members.load(Ordering::SeqCst), 2, "len {len}");
+        }
     }
 
     /// `enable_collision_velocity`: after a step, every fluid node swept with the force field
