@@ -101,7 +101,7 @@ const WARM: usize = 3;
 struct NoWork;
 
 impl Overlap<f32> for NoWork {
-    fn after_held(&mut self, _: &Fluid<f32>) {}
+    fn after_held(&mut self, _: &Fluid<f32>, _: Option<&[Vec<f32>; 3]>) {}
     fn concurrent(&mut self, _: &Fluid<f32>, _: Option<&mut [Vec<f32>; 3]>) {}
 }
 

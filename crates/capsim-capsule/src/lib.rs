@@ -655,9 +655,9 @@ impl SplitCoupling<'_, '_> {
 }
 
 impl<T: Real> Overlap<T> for SplitCoupling<'_, '_> {
-    fn after_held(&mut self, fluid: &Fluid<T>) {
+    fn after_held(&mut self, fluid: &Fluid<T>, field: Option<&[Vec<T>; 3]>) {
         if !self.evaluate_beside {
-            self.evaluate(fluid, fluid.force_field());
+            self.evaluate(fluid, field);
         }
     }
 

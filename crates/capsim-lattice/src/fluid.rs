@@ -168,6 +168,8 @@ pub struct Fluid<T: Real> {
     /// Which chunks of the part in progress are claimed and done (the team sweeps of the
     /// plain and the split step, with a pool).
     team: TeamClaims,
+    /// The split step's second team: the planes outside the held span.
+    team_rest: TeamClaims,
     /// Work lists of a split step, rebuilt in place each split step (capacity reserved at
     /// construction, so no allocation in the time-step loop).
     split: SplitPlan,
@@ -325,6 +327,7 @@ impl<T: Real> Fluid<T> {
             chunk_order,
             claims,
             team: TeamClaims::default(),
+            team_rest: TeamClaims::default(),
             split,
             link_lag,
             simd: SimdLevel::detect(),
@@ -557,6 +560,19 @@ impl<T: Real> Fluid<T> {
     ///    ran the work then joins the sweep, claiming chunks from the far end of the list
     ///    (`TeamClaims`).
     ///
+    /// With a pool the three phases are one team run (since session 19): the threads other
+    /// than the work's go on to the other planes as soon as no held chunk is left to claim,
+    /// instead of waiting for the held part's last chunk and a hand-off (at d0 = 32 the two
+    /// threads ended their held chunks 45–280 µs apart, medians of 60-step timelines, and
+    /// the hand-off took another 25–40 µs). The work's thread is the team's first member,
+    /// the thread of its root `rayon::join`: it waits for the held part, applies its
+    /// boundaries, runs the work, then claims chunks of the other planes from the back. A
+    /// work thread chosen as the member that finished the held part last was a thief of
+    /// that join as often as not, and then the other member, done with its planes, slept in
+    /// the join and woke 40–50 µs after the work (d0 = 12, three pairs of processes: 0.49,
+    /// 0.49 and 0.55 ms per step against 0.45, 0.42 and 0.51 for session 18's two phases). The boundaries between two held chunks belong to the held part's pass
+    /// (the field's kernels), the others to whichever pass finds both chunks done.
+    ///
     /// With a pool, each part is swept by a team of the pool's threads that claim chunks
     /// from a shared list and wait for each other by spinning, not through rayon's
     /// scheduler: in session 18's timelines at d0 = 32 a thread that ran out of chunks in a
@@ -595,9 +611,9 @@ impl<T: Real> Fluid<T> {
             // The work runs on this instance's pool (if any), as it would inside a split step.
             let mut run = |this: &mut Self| {
                 let t1 = std::time::Instant::now();
-                work.after_held(this);
-                let t2 = std::time::Instant::now();
                 let mut field = this.force_field.take();
+                work.after_held(this, field.as_ref());
+                let t2 = std::time::Instant::now();
                 work.concurrent(this, field.as_mut());
                 this.force_field = field;
                 (t1, t2, std::time::Instant::now())
@@ -621,72 +637,112 @@ impl<T: Real> Fluid<T> {
         self.claims.reset(self.split.ring.len());
         let pool = self.pool.clone().expect("checked above");
         let odd = self.odd;
-        let times = pool.install(|| {
-            // Phase 1: the held planes, with the force field, on every thread.
-            let vel = self.velocity_out((held.start, held.len));
-            let ptr = SyncPtr(self.f.as_mut_ptr());
-            {
-                let this = &*self;
-                let ctx = this.step_ctx(ptr, vel, body_force, odd, &this.split.ring);
-                this.team.reset(this.split.held.len());
-                let order = &this.split.held;
-                run_team(threads, &|_| {
-                    ctx.sweep_claimed(order, &this.team, false);
-                });
-            }
-            let t1 = std::time::Instant::now();
-            // Phase 2: the fluid is at the new time inside the held planes.
-            self.odd = !odd;
-            self.steps += 1;
-            work.after_held(self);
-            let t2 = std::time::Instant::now();
-            // Phase 3: the other planes beside the work. The field is moved out (no copy),
-            // so the sweep's context sees none and takes the uniform-force kernels.
-            let mut field = self.force_field.take();
-            let ptr = SyncPtr(self.f.as_mut_ptr());
-            let (work_s, rest_s) = {
-                let this = &*self;
-                let ctx = this.step_ctx(ptr, None, body_force, odd, &this.split.ring);
-                this.team.reset(this.split.rest.len());
-                // The work's thread sweeps only from the back, after its work: a sweeping
-                // task that it picks up while the work waits inside one of its own rayon
-                // loops (three or more threads) returns at once.
-                this.team.set_reserved(rayon::current_thread_index());
-                let order = &this.split.rest;
-                let (ctx, team) = (&ctx, &this.team);
-                let ((work_s, work_side), sweep_side) = rayon::join(
-                    || {
-                        let t = std::time::Instant::now();
-                        work.concurrent(this, field.as_mut());
-                        let work_s = t.elapsed().as_secs_f64();
-                        // Then chunks from the far end of the list, towards the others.
-                        let swept = ctx.sweep_claimed(order, team, true) > 0;
-                        (work_s, swept.then(std::time::Instant::now))
-                    },
-                    || {
-                        run_team(threads - 1, &|_| {
-                            ctx.sweep_claimed(order, team, false);
-                        });
-                        std::time::Instant::now()
-                    },
-                );
-                // The sweep ends with the later of the two sides' sweeps (the work's side
-                // sweeps every chunk itself when the other side's task starts late).
-                let end = work_side.map_or(sweep_side, |w| w.max(sweep_side));
-                (work_s, (end - t2).as_secs_f64())
-            };
-            self.force_field = field;
-            let t3 = std::time::Instant::now();
-            OverlapTimes {
-                held_s: (t1 - t0).as_secs_f64(),
-                after_held_s: (t2 - t1).as_secs_f64(),
-                concurrent_s: (t3 - t2).as_secs_f64(),
-                rest_s,
-                work_s,
-                overlapped: true,
-                sequential: false,
-            }
+        let vel = self.velocity_out((held.start, held.len));
+        let ptr = SyncPtr(self.f.as_mut_ptr());
+        // The work sees the fluid at the new time (parity and step count advanced); it reads
+        // only the held interior, and only once that is final (below). The sweeps keep the
+        // old parity in their contexts.
+        self.odd = !odd;
+        self.steps += 1;
+        // The field is moved out (no copy): the held sweep reads it through `held_field`,
+        // the work gets it once every held chunk is done, and the fluid shows none meanwhile
+        // (so the other planes' context takes the uniform-force kernels).
+        let mut field = self.force_field.take();
+        let field_at = SyncMut(&mut field as *mut Option<[Vec<T>; 3]>);
+        // SAFETY: the slices point into `field`'s buffers, which live (unmoved, unresized:
+        // nothing touches `field` but the work, below) until after the team. They are read
+        // by the held chunks and the held part's boundary pass only, all of which happen
+        // before the work gets `&mut field`: every held chunk's `finish_one` (sequentially
+        // consistent) precedes the work thread's load that sees the part done, and the held
+        // boundary pass runs on the work thread itself, before the work.
+        let held_field = field.as_ref().map(|ff| {
+            ff.each_ref()
+                .map(|v| unsafe { std::slice::from_raw_parts(v.as_ptr(), v.len()) })
         });
+        let work_at = SyncMut(work as *mut dyn Overlap<T>);
+        let clock = SplitClock::new(t0);
+        pool.install(|| {
+            let this = &*self;
+            let ctx_held =
+                this.step_ctx_with(ptr, vel, body_force, odd, &this.split.ring, held_field);
+            let ctx_rest = this.step_ctx_with(ptr, None, body_force, odd, &this.split.ring, None);
+            let (held_list, rest_list) = (&this.split.held, &this.split.rest);
+            let in_held = &this.split.in_held;
+            let (team, team_rest) = (&this.team, &this.team_rest);
+            team.reset(held_list.len());
+            team_rest.reset(rest_list.len());
+            let (ctx_held, ctx_rest, clock) = (&ctx_held, &ctx_rest, &clock);
+            let (field_at, work_at) = (&field_at, &work_at);
+            // The boundaries of the other planes' end pass: every one with a chunk of theirs
+            // (those between two held chunks are the held part's, applied with the field).
+            let rest_boundary = |b: usize| !in_held[b] || !in_held[(b + 1) % in_held.len()];
+            let rest_done = || clock.mark(&clock.rest_done);
+            run_team(threads, &|i| {
+                // Part 1: the held planes, with the force field. Member 0 (the thread that
+                // runs the team's root join, so it never waits on a join for the others)
+                // does the work once they are done; the others go on to the other planes
+                // as soon as no held chunk is left.
+                let last = ctx_held.sweep_held_part(held_list, team);
+                if i != 0 {
+                    ctx_rest.sweep_claimed_where(
+                        rest_list,
+                        team_rest,
+                        false,
+                        &rest_boundary,
+                        &rest_done,
+                    );
+                    return;
+                }
+                if !last && !team.wait_finished(held_list.len()) {
+                    return; // a member panicked in a held chunk
+                }
+                // The held chunks are done: their boundaries (each applied once: the rest
+                // part's end pass never takes one between two held chunks) make the held
+                // interior final. The boundaries between a held and another chunk go to
+                // whichever pass finds both done.
+                ctx_held
+                    .untaken_boundaries_where(&|b| in_held[b] || in_held[(b + 1) % in_held.len()]);
+                clock.mark(&clock.held_done);
+                team_rest.set_reserved(rayon::current_thread_index());
+                // SAFETY: one member gets here (member 0), once per step, after every held
+                // chunk is done; the work and the field are touched by no one else until the
+                // team is over (see `held_field`).
+                let (work, field) = unsafe { (&mut *work_at.0, &mut *field_at.0) };
+                work.after_held(this, field.as_ref());
+                clock.mark(&clock.after_held_done);
+                work.concurrent(this, field.as_mut());
+                clock.mark(&clock.work_done);
+                // Then chunks from the far end of the list, towards the others.
+                ctx_rest.sweep_claimed_where(
+                    rest_list,
+                    team_rest,
+                    true,
+                    &rest_boundary,
+                    &rest_done,
+                );
+            });
+        });
+        self.force_field = field;
+        let t3 = std::time::Instant::now();
+        let at = |a: &std::sync::atomic::AtomicU64| a.load(Ordering::SeqCst) as f64 * 1e-9;
+        let (held_s, after_s, work_end_s, rest_end_s) = (
+            at(&clock.held_done),
+            at(&clock.after_held_done),
+            at(&clock.work_done),
+            at(&clock.rest_done),
+        );
+        let total_s = (t3 - t0).as_secs_f64();
+        // The other planes' sweep may start before the held part is done (a thread done with
+        // its held chunks goes on at once) and ends with their last chunk.
+        let times = OverlapTimes {
+            held_s,
+            after_held_s: after_s - held_s,
+            concurrent_s: total_s - after_s,
+            rest_s: (rest_end_s - after_s).max(0.0),
+            work_s: work_end_s - after_s,
+            overlapped: true,
+            sequential: false,
+        };
         self.record_split_timing(&times, t0);
         times
     }
@@ -714,9 +770,9 @@ impl<T: Real> Fluid<T> {
         let t1 = std::time::Instant::now();
         self.odd = !odd;
         self.steps += 1;
-        work.after_held(self);
-        let t2 = std::time::Instant::now();
         let mut field = self.force_field.take();
+        work.after_held(self, field.as_ref());
+        let t2 = std::time::Instant::now();
         let ptr = SyncPtr(self.f.as_mut_ptr());
         self.sweep_split_part(ptr, None, body_force, odd, SplitPart::Rest);
         let t3 = std::time::Instant::now();
@@ -785,6 +841,23 @@ impl<T: Real> Fluid<T> {
         odd: bool,
         ring: &'a [Range<usize>],
     ) -> StepCtx<'a, T> {
+        let field = self
+            .force_field
+            .as_ref()
+            .map(|ff| [&ff[0][..], &ff[1][..], &ff[2][..]]);
+        self.step_ctx_with(ptr, vel, body_force, odd, ring, field)
+    }
+
+    /// [`Fluid::step_ctx`] with the force field `field` instead of the fluid's own.
+    fn step_ctx_with<'a>(
+        &'a self,
+        ptr: SyncPtr<T>,
+        vel: Option<[SyncPtr<T>; 3]>,
+        body_force: [f64; 3],
+        odd: bool,
+        ring: &'a [Range<usize>],
+        field: Option<[&'a [T]; 3]>,
+    ) -> StepCtx<'a, T> {
         StepCtx {
             ring,
             claims: &self.claims,
@@ -803,10 +876,7 @@ impl<T: Real> Fluid<T> {
                 T::from_f64((0..3).map(|a| C[i][a] as f64 * body_force[a]).sum())
             }),
             uniform: body_force.map(T::from_f64),
-            field: self
-                .force_field
-                .as_ref()
-                .map(|ff| [&ff[0][..], &ff[1][..], &ff[2][..]]),
+            field,
             relax: self.relax_field.as_deref(),
             relax_u: UniformRelax {
                 omega_plus: self.omega_plus,
@@ -1534,7 +1604,10 @@ pub struct PlaneSpan {
 pub trait Overlap<T: Real>: Send {
     /// Runs when the held planes are at the new time (which nodes may be read:
     /// [`Fluid::step_overlapped`]).
-    fn after_held(&mut self, fluid: &Fluid<T>);
+    ///
+    /// `force_field` is the fluid's per-node force field (if enabled): the fluid itself
+    /// shows none while a split step runs (`fluid.force_field()` is `None`).
+    fn after_held(&mut self, fluid: &Fluid<T>, force_field: Option<&[Vec<T>; 3]>);
     /// Runs beside the sweep of the other planes, with the per-node force field (if enabled),
     /// which that sweep does not read. `fluid` is the fluid being swept: its populations may
     /// be read only at the nodes [`Overlap::after_held`] may read, the interior of the held
@@ -1604,6 +1677,8 @@ struct SplitPlan {
     /// contiguous run of chunks, finds each chunk's neighbour on its side done and takes
     /// that edge into its own stream (with more, the front claims interleave).
     rest: Vec<usize>,
+    /// Per ring chunk: whether it is one of the held planes'.
+    in_held: Vec<bool>,
 }
 
 impl SplitPlan {
@@ -1614,6 +1689,7 @@ impl SplitPlan {
             ring: Vec::with_capacity(n),
             held: Vec::with_capacity(n),
             rest: Vec::with_capacity(n),
+            in_held: Vec::with_capacity(n),
         }
     }
 
@@ -1630,6 +1706,7 @@ impl SplitPlan {
         self.ring.clear();
         self.held.clear();
         self.rest.clear();
+        self.in_held.clear();
         let pieces = |start: usize, len: usize| -> [Range<usize>; 2] {
             if start + len <= nz {
                 [start..start + len, 0..0]
@@ -1664,6 +1741,9 @@ impl SplitPlan {
             .position(|c| c.start == after_held)
             .unwrap_or(0);
         let n = self.ring.len();
+        self.in_held.clear();
+        self.in_held
+            .extend(self.ring.iter().map(|c| in_held(c.start)));
         for i in 0..n {
             let k = (first_rest + i) % n;
             if in_held(self.ring[k].start) {
@@ -1672,6 +1752,42 @@ impl SplitPlan {
                 self.rest.push(k);
             }
         }
+    }
+}
+
+/// A raw pointer handed to the one team member that uses it (the split step's work and
+/// force field; see [`Fluid::step_overlapped`]).
+struct SyncMut<P: ?Sized>(*mut P);
+
+// SAFETY: the split step hands the pointee to one member at a time (the work's thread, once
+// the held part is done); `Overlap` is `Send` and the field is plain data.
+unsafe impl<P: ?Sized> Send for SyncMut<P> {}
+// SAFETY: as above: shared among the members, dereferenced by one.
+unsafe impl<P: ?Sized> Sync for SyncMut<P> {}
+
+/// When the split step's work thread reached its phases, in ns since the step's start.
+struct SplitClock {
+    t0: std::time::Instant,
+    held_done: std::sync::atomic::AtomicU64,
+    after_held_done: std::sync::atomic::AtomicU64,
+    work_done: std::sync::atomic::AtomicU64,
+    rest_done: std::sync::atomic::AtomicU64,
+}
+
+impl SplitClock {
+    fn new(t0: std::time::Instant) -> Self {
+        Self {
+            t0,
+            held_done: Default::default(),
+            after_held_done: Default::default(),
+            work_done: Default::default(),
+            rest_done: Default::default(),
+        }
+    }
+
+    /// Stores the time since the step's start in `slot`.
+    fn mark(&self, slot: &std::sync::atomic::AtomicU64) {
+        slot.store(self.t0.elapsed().as_nanos() as u64, Ordering::SeqCst);
     }
 }
 
@@ -1848,6 +1964,18 @@ fn run_team(n: usize, f: &(impl Fn(usize) + Sync)) {
 /// chunks ([`TeamClaims::wait_finished`]): a few of the d0 = 32 chunks' edges take this long.
 const SPIN_BEFORE_YIELD: std::time::Duration = std::time::Duration::from_micros(50);
 
+/// Poisons `TeamClaims` if dropped while its thread panics (a member that panics in a chunk
+/// makes the others stop waiting for it).
+struct PoisonOnUnwind<'a>(&'a TeamClaims);
+
+impl Drop for PoisonOnUnwind<'_> {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            self.0.poisoned.store(true, Ordering::SeqCst);
+        }
+    }
+}
+
 /// The chunks of one part of a team sweep ([`StepCtx::sweep_claimed`]): the front and the
 /// back of the part's list still unclaimed, packed in one word (front in the low half), and
 /// how many chunks are done.
@@ -1952,9 +2080,10 @@ impl TeamClaims {
         }
     }
 
-    /// One more chunk is done (its writes happen before any load that sees this).
-    fn finish_one(&self) {
-        self.done.fetch_add(1, Ordering::SeqCst);
+    /// One more chunk of a list of `len` is done (its writes happen before any load that
+    /// sees this): true for the one that completes the list.
+    fn finish_one(&self, len: usize) -> bool {
+        self.done.fetch_add(1, Ordering::SeqCst) + 1 == len
     }
 
     /// Waits (spinning, then yielding) until `len` chunks are done: true, or false if a
@@ -2301,35 +2430,66 @@ impl<T: Real> StepCtx<'_, T> {
     /// spinning forever; test `a_panicking_team_member_does_not_hang_the_step`).
     /// Returns how many chunks this thread swept.
     fn sweep_claimed(&self, order: &[usize], team: &TeamClaims, from_back: bool) -> usize {
-        struct PoisonOnUnwind<'a>(&'a TeamClaims);
-        impl Drop for PoisonOnUnwind<'_> {
-            fn drop(&mut self) {
-                if std::thread::panicking() {
-                    self.0.poisoned.store(true, Ordering::SeqCst);
-                }
-            }
-        }
+        self.sweep_claimed_where(order, team, from_back, &|_| true, &|| {})
+    }
+
+    /// [`StepCtx::sweep_claimed`] whose pass after the chunks takes only the boundaries `b`
+    /// with `boundary(b)` (the split step's other planes leave those between two held
+    /// chunks to the held part); `completed` runs on the member whose chunk completes the
+    /// list, right after it.
+    fn sweep_claimed_where(
+        &self,
+        order: &[usize],
+        team: &TeamClaims,
+        from_back: bool,
+        boundary: &dyn Fn(usize) -> bool,
+        completed: &dyn Fn(),
+    ) -> usize {
         if !from_back && team.is_reserved(rayon::current_thread_index()) {
             return 0;
         }
         let _poison = PoisonOnUnwind(team);
-        let mut swept = 0;
+        let (swept, last) = self.claim_and_sweep(order, team, from_back);
+        if last {
+            completed();
+        }
+        // A member that claimed nothing has nothing to wait for: every chunk was claimed
+        // by members that wait, and the last of them to see all done takes the edges.
+        if swept > 0 && team.wait_finished(order.len()) {
+            self.untaken_boundaries_where(boundary);
+            team.leave_together();
+        }
+        swept
+    }
+
+    /// The held part of a split step as one member of its team: chunks claimed from the
+    /// front and swept, no wait at the end. True for the member whose chunk completed the
+    /// part (exactly one per step): every held chunk is then done, and nobody else waits
+    /// for the part.
+    fn sweep_held_part(&self, order: &[usize], team: &TeamClaims) -> bool {
+        let _poison = PoisonOnUnwind(team);
+        self.claim_and_sweep(order, team, false).1
+    }
+
+    /// Claims and sweeps chunks of `order` until none is left: how many this member swept,
+    /// and whether its last one completed the list.
+    fn claim_and_sweep(
+        &self,
+        order: &[usize],
+        team: &TeamClaims,
+        from_back: bool,
+    ) -> (usize, bool) {
+        let (mut swept, mut completed) = (0, false);
         while let Some(i) = team.claim_counted(from_back, swept == 0) {
             #[cfg(test)]
             if team.panic_at.load(Ordering::SeqCst) == i {
                 panic!("test: a team member panics in chunk {i}");
             }
             self.sweep_chunk(order[i]);
-            team.finish_one();
+            completed = team.finish_one(order.len());
             swept += 1;
         }
-        // A member that claimed nothing has nothing to wait for: every chunk was claimed
-        // by members that wait, and the last of them to see all done takes the edges.
-        if swept > 0 && team.wait_finished(order.len()) {
-            self.untaken_boundaries();
-            team.leave_together();
-        }
-        swept
+        (swept, completed)
     }
 
     /// Sweep the ring chunks `order` on the calling thread, in this order, then the
@@ -2344,9 +2504,14 @@ impl<T: Real> StepCtx<'_, T> {
     /// The links of the boundaries whose two chunks are done and which nobody took yet (see
     /// [`EdgeClaims`]); the threads of a team share them.
     fn untaken_boundaries(&self) {
+        self.untaken_boundaries_where(&|_| true)
+    }
+
+    /// [`StepCtx::untaken_boundaries`] among the boundaries `b` with `boundary(b)`.
+    fn untaken_boundaries_where(&self, boundary: &dyn Fn(usize) -> bool) {
         let n = self.ring.len();
         for b in 0..n {
-            if self.claims.take_after(n, b) {
+            if boundary(b) && self.claims.take_after(n, b) {
                 for z in boundary_planes(self.ring, b).into_iter().flatten() {
                     self.plane_walls(z);
                 }
@@ -2499,10 +2664,17 @@ mod tests {
     }
 
     impl<T: Real> Overlap<T> for Probe {
-        fn after_held(&mut self, fluid: &Fluid<T>) {
+        fn after_held(&mut self, fluid: &Fluid<T>, field: Option<&[Vec<T>; 3]>) {
             self.seen.clear();
+            // The fluid shows no field during a split step: add the one handed here.
+            assert!(fluid.force_field().is_none());
             for &n in &self.nodes {
-                let f = fluid.total_force(n, [0.0, 0.0, 1e-5]);
+                let mut f = fluid.total_force(n, [0.0, 0.0, 1e-5]);
+                if let Some(ff) = field {
+                    for (a, fa) in f.iter_mut().enumerate() {
+                        *fa += ff[a][n].to_f64();
+                    }
+                }
                 self.seen.push(fluid.density_velocity(n, f).1);
             }
         }
@@ -2780,7 +2952,7 @@ mod tests {
     fn a_panicking_team_member_does_not_hang_the_step() {
         struct NoWork;
         impl Overlap<f64> for NoWork {
-            fn after_held(&mut self, _: &Fluid<f64>) {}
+            fn after_held(&mut self, _: &Fluid<f64>, _: Option<&[Vec<f64>; 3]>) {}
             fn concurrent(&mut self, _: &Fluid<f64>, _: Option<&mut [Vec<f64>; 3]>) {}
         }
         let (tx, rx) = std::sync::mpsc::channel();
@@ -2800,7 +2972,16 @@ mod tests {
                 let mut f = Fluid::<f64>::new(geom.clone(), config).unwrap();
                 let chunks = [f.chunks.len(), 2, 7][case];
                 assert!(at < chunks, "case {case}: chunk {at} of {chunks}");
-                f.team.panic_at.store(at, Ordering::SeqCst);
+                // The plain step and the held part use the first team, the other planes
+                // of a split step the second.
+                fn team(f: &Fluid<f64>, case: usize) -> &TeamClaims {
+                    if case == 2 {
+                        &f.team_rest
+                    } else {
+                        &f.team
+                    }
+                }
+                team(&f, case).panic_at.store(at, Ordering::SeqCst);
                 let step = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
                     if case == 0 {
                         f.step(body);
@@ -2814,7 +2995,7 @@ mod tests {
                 if case > 0 {
                     assert_eq!((f.split.held.len(), f.split.rest.len()), (2, 7));
                 }
-                f.team.panic_at.store(usize::MAX, Ordering::SeqCst);
+                team(&f, case).panic_at.store(usize::MAX, Ordering::SeqCst);
                 f.step(body);
             }
             tx.send(outcomes).unwrap();
@@ -2846,7 +3027,7 @@ mod tests {
                             let mut got = Vec::new();
                             while let Some(i) = team.claim(back) {
                                 got.push(i);
-                                team.finish_one();
+                                team.finish_one(len);
                                 std::hint::spin_loop();
                             }
                             assert!(team.wait_finished(len));
@@ -2913,7 +3094,7 @@ mod tests {
                                 while k == 0 && !claimed[1].load(Ordering::SeqCst) {
                                     std::hint::spin_loop();
                                 }
-                                team.finish_one();
+                                team.finish_one(len);
                             }
                             assert!(swept > 0, "member {k} got no chunk of {len}");
                             assert!(team.wait_finished(len));
@@ -2986,7 +3167,7 @@ mod tests {
             };
             struct Nothing;
             impl<T: Real> Overlap<T> for Nothing {
-                fn after_held(&mut self, _: &Fluid<T>) {}
+                fn after_held(&mut self, _: &Fluid<T>, _: Option<&[Vec<T>; 3]>) {}
                 fn concurrent(&mut self, _: &Fluid<T>, _: Option<&mut [Vec<T>; 3]>) {}
             }
             for step in 0..4 {
