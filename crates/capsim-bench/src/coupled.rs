@@ -33,6 +33,10 @@
 //! plain), whose median and quartiles over the rounds follow
 //! the host's slow phases only where they change within a round. At capsule diameter 32 the
 //! rounds are 27 blocks of 20 steps (until session 15: 9 of 60, the same steps in all).
+//!
+//! [`measure_options`] (session 19) gives the split step's share at d0 = 32 for the coupling
+//! options that trade accuracy for speed (Roma's 3-point kernel, explicit Euler, both), each
+//! option's blocks alternated with the fluid alone's; their errors are docs/accuracy.md's.
 
 use capsim_capsule::{CapsuleInTube, CapsuleParams};
 use capsim_lattice::{Fluid, Overlap};
@@ -244,5 +248,130 @@ pub fn measure_all(threads: &[usize], quick: bool) -> Vec<CoupledResult> {
     [(12.0, 600, 9), (16.0, 300, 9), (32.0, 20, 27)]
         .iter()
         .map(|&(d, steps, rounds)| measure(d, t, steps, rounds))
+        .collect()
+}
+
+/// One coupling option at one capsule diameter: the split step's time and its non-fluid
+/// share against the fluid alone, paired round by round ([`measure_options`]).
+#[derive(Debug, Clone, Serialize)]
+pub struct OptionResult {
+    /// What differs from the default scene.
+    pub option: String,
+    /// Nodes per capsule diameter.
+    pub resolution: f64,
+    /// Threads.
+    pub threads: usize,
+    /// Rounds (blocks per variant).
+    pub rounds: usize,
+    /// Split step, median over the rounds, ms.
+    pub split_ms: f64,
+    /// Median over the rounds of 1 − fluid / split within the round.
+    pub share_split_paired: f64,
+    /// Lower and upper quartile of the same.
+    pub share_split_paired_quartiles: [f64; 2],
+    /// Median over the rounds of split − split of the default options, ms (negative:
+    /// faster than the default).
+    pub against_default_ms: f64,
+}
+
+/// The coupling options a user can trade accuracy for speed with (speed here; their errors
+/// are measured in docs/accuracy.md): the default (Peskin 4-point, rk4-linear), Roma's
+/// 3-point kernel, explicit Euler, and both. At `resolution`, split step, blocks of all
+/// variants and of the fluid alone alternated as in [`measure`].
+pub fn measure_options(
+    resolution: f64,
+    threads: usize,
+    steps: usize,
+    rounds: usize,
+) -> Vec<OptionResult> {
+    use capsim_capsule::{Integrator, Kernel};
+    let base = CapsuleParams {
+        resolution,
+        r0_over_r: 0.45,
+        threads,
+        ..Default::default()
+    };
+    let options = [
+        ("default (Peskin 4-point kernel, rk4-linear)", base),
+        (
+            "Roma 3-point kernel",
+            CapsuleParams {
+                kernel: Kernel::Roma3,
+                ..base
+            },
+        ),
+        (
+            "explicit Euler",
+            CapsuleParams {
+                integrator: Integrator::Euler,
+                ..base
+            },
+        ),
+        (
+            "Roma 3-point kernel and explicit Euler",
+            CapsuleParams {
+                kernel: Kernel::Roma3,
+                integrator: Integrator::Euler,
+                ..base
+            },
+        ),
+    ];
+    let mut sims: Vec<CapsuleInTube<f32>> = options
+        .iter()
+        .map(|(_, p)| {
+            let mut sim = CapsuleInTube::<f32>::new(*p).expect("the option's scene builds");
+            sim.set_overlap(true);
+            sim
+        })
+        .collect();
+    let mut fluid = Fluid::<f32>::new(
+        sims[0].fluid().geometry().clone(),
+        *sims[0].fluid().config(),
+    )
+    .expect("fluid");
+    let force = [0.0, 0.0, sims[0].units().body_force];
+    for _ in 0..10 {
+        fluid.step(force);
+        for sim in &mut sims {
+            sim.step().expect("coupled step");
+        }
+    }
+    let block = |step: &mut dyn FnMut()| {
+        for _ in 0..WARM {
+            step();
+        }
+        let t = Instant::now();
+        for _ in 0..steps {
+            step();
+        }
+        1e3 * t.elapsed().as_secs_f64() / steps as f64
+    };
+    let mut tf = Vec::with_capacity(rounds);
+    let mut ts = vec![Vec::with_capacity(rounds); sims.len()];
+    for _ in 0..rounds {
+        tf.push(block(&mut || fluid.step(force)));
+        for (sim, t) in sims.iter_mut().zip(ts.iter_mut()) {
+            t.push(block(&mut || sim.step().expect("coupled step")));
+        }
+    }
+    options
+        .iter()
+        .zip(&ts)
+        .map(|((name, _), t)| {
+            let shares: Vec<f64> = tf.iter().zip(t).map(|(f, s)| 1.0 - f / s).collect();
+            OptionResult {
+                option: (*name).into(),
+                resolution,
+                threads,
+                rounds,
+                split_ms: median(t.clone()),
+                share_split_paired: median(shares.clone()),
+                share_split_paired_quartiles: [
+                    quantile(shares.clone(), 0.25),
+                    quantile(shares, 0.75),
+                ],
+                against_default_ms: median(t.iter().zip(&ts[0]).map(|(a, b)| a - b).collect()),
+            }
+        })
         .collect()
 }

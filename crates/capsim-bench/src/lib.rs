@@ -43,6 +43,9 @@ pub struct BenchReport {
     pub membrane: MembraneBench,
     /// Coupled capsule step against the fluid step alone.
     pub coupled: Vec<coupled::CoupledResult>,
+    /// The split step with the coupling options that trade accuracy for speed (capsule
+    /// diameter 32; quick: 8), their errors in docs/accuracy.md.
+    pub coupling_options: Vec<coupled::OptionResult>,
     /// What MLUPS count.
     pub notes: Vec<String>,
 }
@@ -115,6 +118,12 @@ pub fn run_bench(opts: &BenchOptions) -> BenchReport {
         })
         .map(|r| r.seconds_per_step);
     let coupled = coupled::measure_all(&threads, opts.quick);
+    let most = threads.iter().copied().max().unwrap_or(1);
+    let coupling_options = if opts.quick {
+        coupled::measure_options(8.0, most, 10, 2)
+    } else {
+        coupled::measure_options(32.0, most, 20, 21)
+    };
     BenchReport {
         machine: machine(),
         bandwidth,
@@ -126,6 +135,7 @@ pub fn run_bench(opts: &BenchOptions) -> BenchReport {
             share_of_step_d32: fluid_step.map(|f| secs / (secs + f)),
         },
         coupled,
+        coupling_options,
         notes: vec![
             "MLUPS count fluid nodes only; solid nodes of the bounding box are never updated.".into(),
             "bytes_per_update = 2·19·sizeof(T) (in-place AA pattern: each population read and written once); wall-link passes are extra and included in the timing.".into(),
@@ -223,6 +233,26 @@ impl BenchReport {
                 c.split_structure_ms,
                 c.coupling_cost_ms
             );
+        }
+        if let Some(o) = self.coupling_options.first() {
+            let _ = writeln!(
+                s,
+                "\n### Coupling options (capsule diameter {}, {} threads, split step; {} rounds, each option's blocks alternated with the fluid alone's)\n",
+                o.resolution, o.threads, o.rounds
+            );
+            table_head(&mut s, "| option | split step ms | non-fluid share, paired rounds: median (quartiles) | against the default, paired ms |");
+            for o in &self.coupling_options {
+                let _ = writeln!(
+                    s,
+                    "| {} | {:.2} | {:.1} % ({:.1}–{:.1} %) | {:+.3} |",
+                    o.option,
+                    o.split_ms,
+                    100.0 * o.share_split_paired,
+                    100.0 * o.share_split_paired_quartiles[0],
+                    100.0 * o.share_split_paired_quartiles[1],
+                    o.against_default_ms
+                );
+            }
         }
         let _ = writeln!(s);
         for n in &self.notes {
