@@ -78,7 +78,7 @@ pub fn split_phases(p: &capsim_capsule::PhaseTimes) -> String {
     let ms = |x: f64| 1e3 * x / n;
     let s = p.split;
     format!(
-        "split steps {} (held-first {}): held {:.2}, between the sweeps {:.2}, concurrent {:.2} \
+        "split steps {} (held-first {}): held {:.2}, after the held part {:.2}, concurrent {:.2} \
          (rest sweep {:.2}, coupling {:.2}) ms; coupling busy: interpolate+move {:.2}, \
          volume {:.2}, membrane {:.2}, spread {:.2}",
         p.overlapped_steps,

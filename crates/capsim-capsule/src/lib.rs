@@ -610,17 +610,19 @@ fn forces_and_spread<T: Real>(
 /// values, so the run is bit-identical to the plain step.
 ///
 /// Where the node evaluation runs (`evaluate_beside`): with a thread pool, in the concurrent
-/// phase, on the coupling's thread (its planes are rayon tasks; since session 18 the other
-/// threads sweep as a team that claims chunks outside rayon's scheduler, so they take such
-/// tasks only before or after their part of the sweep, and the coupling's thread joins the
-/// sweep once its work is done; the values are the same either way). Its nodes, the interior of the held planes, are
-/// final after the held sweep and nothing writes them meanwhile; evaluated between the two
-/// sweeps, both threads waited for it (0.33–0.35 ms of a 3.71–3.84 ms step at d0 = 32,
-/// session 12's code), while beside the sweep it costs the sweep only the bandwidth one
-/// thread leaves unused (docs/performance.md, session 13).
-/// With one thread the phases run in sequence and the evaluation stays right after the held
-/// sweep, whose planes are then still in cache (session 8). `CAPSIM_NODE_EVAL=held` keeps
-/// it there on any thread count, for comparisons.
+/// phase, on the coupling's thread (its planes are rayon tasks; the other threads sweep as
+/// a team that claims chunks outside rayon's scheduler, so they take such tasks only before
+/// or after their part of the sweep, and the coupling's thread joins the sweep once its
+/// work is done; the values are the same either way). Its nodes, the interior of the held
+/// planes, are final after the held sweep and nothing writes them meanwhile. Until session
+/// 18 the split step had a phase between the two sweeps in which both threads waited for
+/// an evaluation there (0.33–0.35 ms of a 3.71–3.84 ms step at d0 = 32, session 12's code);
+/// beside the sweep it costs the sweep only the bandwidth one thread leaves unused
+/// (docs/performance.md, session 13). With one thread the phases run in sequence and the
+/// evaluation stays right after the held sweep, whose planes are then still in cache
+/// (session 8). `CAPSIM_NODE_EVAL=held` runs it in `after_held` on any thread count, for
+/// comparisons: since session 19 the other threads already sweep the other planes then,
+/// so it only moves the evaluation before the rest of the work.
 struct SplitCoupling<'a, 'b> {
     state: CoupledState<'b>,
     membrane: &'a Membrane,
@@ -1809,10 +1811,11 @@ impl<T: Real> CapsuleInTube<T> {
             self.times.membrane += w.membrane;
             self.times.spread += w.spread;
             if t.overlapped {
-                // Critical path: held sweep, the work between the sweeps (the node
-                // evaluation only with CAPSIM_NODE_EVAL=held; else it is coupling work), then
-                // the longer of the rest sweep and the coupling work (docs/performance.md,
-                // sessions 6 and 13).
+                // Critical path: held sweep, `after_held` (the node evaluation only with
+                // CAPSIM_NODE_EVAL=held, beside the other planes' sweep since session 19),
+                // then the longer of the rest sweep and the coupling work
+                // (docs/performance.md, sessions 6, 13 and 19). What no sweep hid: that
+                // part and the time after the other planes' sweep ended.
                 self.times.fluid += t.held_s + t.rest_s;
                 let exposed = t.after_held_s + (t.concurrent_s - t.rest_s).max(0.0);
                 self.times.hidden += (busy - exposed).max(0.0);

@@ -570,8 +570,11 @@ impl<T: Real> Fluid<T> {
     /// work thread chosen as the member that finished the held part last was a thief of
     /// that join as often as not, and then the other member, done with its planes, slept in
     /// the join and woke 40–50 µs after the work (d0 = 12, three pairs of processes: 0.49,
-    /// 0.49 and 0.55 ms per step against 0.45, 0.42 and 0.51 for session 18's two phases). The boundaries between two held chunks belong to the held part's pass
-    /// (the field's kernels), the others to whichever pass finds both chunks done.
+    /// 0.49 and 0.55 ms per step against 0.45, 0.42 and 0.51 for session 18's two phases).
+    /// The boundaries between two held chunks belong to the held part's pass (the field's
+    /// kernels), the others to whichever pass finds both chunks done. A panic in any part
+    /// reaches the caller with the force field put back, but the fluid is then half a step
+    /// on (parity and step count advanced, some planes swept): restore a saved state.
     ///
     /// With a pool, each part is swept by a team of the pool's threads that claim chunks
     /// from a shared list and wait for each other by spinning, not through rayon's
@@ -649,80 +652,92 @@ impl<T: Real> Fluid<T> {
         // (so the other planes' context takes the uniform-force kernels).
         let mut field = self.force_field.take();
         let field_at = SyncMut(&mut field as *mut Option<[Vec<T>; 3]>);
-        // SAFETY: the slices point into `field`'s buffers, which live (unmoved, unresized:
-        // nothing touches `field` but the work, below) until after the team. They are read
-        // by the held chunks and the held part's boundary pass only, all of which happen
-        // before the work gets `&mut field`: every held chunk's `finish_one` (sequentially
-        // consistent) precedes the work thread's load that sees the part done, and the held
-        // boundary pass runs on the work thread itself, before the work.
+        // SAFETY: the slices point into `field`'s buffers, which nothing moves or frees before
+        // the work gets `&mut field` (below), and they are dead by then: they are read by the
+        // held chunks and the held part's boundary pass only, all of which happen before the
+        // work starts (every held chunk's `finish_one`, sequentially consistent, precedes the
+        // work thread's load that sees the part done, and the held boundary pass runs on the
+        // work thread itself, before the work). The work may do anything with the field.
         let held_field = field.as_ref().map(|ff| {
             ff.each_ref()
                 .map(|v| unsafe { std::slice::from_raw_parts(v.as_ptr(), v.len()) })
         });
         let work_at = SyncMut(work as *mut dyn Overlap<T>);
         let clock = SplitClock::new(t0);
-        pool.install(|| {
-            let this = &*self;
-            let ctx_held =
-                this.step_ctx_with(ptr, vel, body_force, odd, &this.split.ring, held_field);
-            let ctx_rest = this.step_ctx_with(ptr, None, body_force, odd, &this.split.ring, None);
-            let (held_list, rest_list) = (&this.split.held, &this.split.rest);
-            let in_held = &this.split.in_held;
-            let (team, team_rest) = (&this.team, &this.team_rest);
-            team.reset(held_list.len());
-            team_rest.reset(rest_list.len());
-            let (ctx_held, ctx_rest, clock) = (&ctx_held, &ctx_rest, &clock);
-            let (field_at, work_at) = (&field_at, &work_at);
-            // The boundaries of the other planes' end pass: every one with a chunk of theirs
-            // (those between two held chunks are the held part's, applied with the field).
-            let rest_boundary = |b: usize| !in_held[b] || !in_held[(b + 1) % in_held.len()];
-            let rest_done = || clock.mark(&clock.rest_done);
-            run_team(threads, &|i| {
-                // Part 1: the held planes, with the force field. Member 0 (the thread that
-                // runs the team's root join, so it never waits on a join for the others)
-                // does the work once they are done; the others go on to the other planes
-                // as soon as no held chunk is left.
-                let last = ctx_held.sweep_held_part(held_list, team);
-                if i != 0 {
-                    ctx_rest.sweep_claimed_where(
+        // A panic in any member reaches the caller after the field is put back.
+        let run = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            pool.install(|| {
+                let this = &*self;
+                let ctx_held =
+                    this.step_ctx_with(ptr, vel, body_force, odd, &this.split.ring, held_field);
+                let ctx_rest =
+                    this.step_ctx_with(ptr, None, body_force, odd, &this.split.ring, None);
+                let (held_list, rest_list) = (&this.split.held, &this.split.rest);
+                let in_held = &this.split.in_held;
+                let (team, team_rest) = (&this.team, &this.team_rest);
+                team.reset(held_list.len());
+                team_rest.reset(rest_list.len());
+                let (ctx_held, ctx_rest, clock) = (&ctx_held, &ctx_rest, &clock);
+                let (field_at, work_at) = (&field_at, &work_at);
+                // The boundaries of the other planes' end pass: every one with a chunk of theirs
+                // (those between two held chunks are the held part's, applied with the field).
+                let rest_boundary = |b: usize| !in_held[b] || !in_held[(b + 1) % in_held.len()];
+                // The other planes' sweep ends when the last member that swept some of them is
+                // through its boundary pass.
+                let rest_done = |swept: usize| {
+                    if swept > 0 {
+                        clock.mark_latest(&clock.rest_done);
+                    }
+                };
+                run_team(threads, &|i| {
+                    // Part 1: the held planes, with the force field. Member 0 (the thread that
+                    // runs the team's root join, so it never waits on a join for the others)
+                    // does the work once they are done; the others go on to the other planes
+                    // as soon as no held chunk is left.
+                    let last = ctx_held.sweep_held_part(held_list, team);
+                    if i != 0 {
+                        rest_done(ctx_rest.sweep_claimed_where(
+                            rest_list,
+                            team_rest,
+                            false,
+                            &rest_boundary,
+                        ));
+                        return;
+                    }
+                    if !last && !team.wait_finished(held_list.len()) {
+                        return; // a member panicked in a held chunk
+                    }
+                    // The held chunks are done: their boundaries (each applied once: the rest
+                    // part's end pass never takes one between two held chunks) make the held
+                    // interior final. The boundaries between a held and another chunk go to
+                    // whichever pass finds both done.
+                    ctx_held.untaken_boundaries_where(&|b| {
+                        in_held[b] || in_held[(b + 1) % in_held.len()]
+                    });
+                    clock.mark(&clock.held_done);
+                    team_rest.set_reserved(rayon::current_thread_index());
+                    // SAFETY: one member gets here (member 0), once per step, after every held
+                    // chunk is done; the work and the field are touched by no one else until the
+                    // team is over (see `held_field`).
+                    let (work, field) = unsafe { (&mut *work_at.0, &mut *field_at.0) };
+                    work.after_held(this, field.as_ref());
+                    clock.mark(&clock.after_held_done);
+                    work.concurrent(this, field.as_mut());
+                    clock.mark(&clock.work_done);
+                    // Then chunks from the far end of the list, towards the others.
+                    rest_done(ctx_rest.sweep_claimed_where(
                         rest_list,
                         team_rest,
-                        false,
+                        true,
                         &rest_boundary,
-                        &rest_done,
-                    );
-                    return;
-                }
-                if !last && !team.wait_finished(held_list.len()) {
-                    return; // a member panicked in a held chunk
-                }
-                // The held chunks are done: their boundaries (each applied once: the rest
-                // part's end pass never takes one between two held chunks) make the held
-                // interior final. The boundaries between a held and another chunk go to
-                // whichever pass finds both done.
-                ctx_held
-                    .untaken_boundaries_where(&|b| in_held[b] || in_held[(b + 1) % in_held.len()]);
-                clock.mark(&clock.held_done);
-                team_rest.set_reserved(rayon::current_thread_index());
-                // SAFETY: one member gets here (member 0), once per step, after every held
-                // chunk is done; the work and the field are touched by no one else until the
-                // team is over (see `held_field`).
-                let (work, field) = unsafe { (&mut *work_at.0, &mut *field_at.0) };
-                work.after_held(this, field.as_ref());
-                clock.mark(&clock.after_held_done);
-                work.concurrent(this, field.as_mut());
-                clock.mark(&clock.work_done);
-                // Then chunks from the far end of the list, towards the others.
-                ctx_rest.sweep_claimed_where(
-                    rest_list,
-                    team_rest,
-                    true,
-                    &rest_boundary,
-                    &rest_done,
-                );
-            });
-        });
+                    ));
+                });
+            })
+        }));
         self.force_field = field;
+        if let Err(panic) = run {
+            std::panic::resume_unwind(panic);
+        }
         let t3 = std::time::Instant::now();
         let at = |a: &std::sync::atomic::AtomicU64| a.load(Ordering::SeqCst) as f64 * 1e-9;
         let (held_s, after_s, work_end_s, rest_end_s) = (
@@ -1599,11 +1614,13 @@ pub struct PlaneSpan {
     pub len: usize,
 }
 
-/// Work that a split step ([`Fluid::step_overlapped`]) runs after its first sweep and beside
-/// its second.
+/// Work that a split step ([`Fluid::step_overlapped`]) runs once its held planes are swept,
+/// beside the sweep of the other planes.
 pub trait Overlap<T: Real>: Send {
     /// Runs when the held planes are at the new time (which nodes may be read:
-    /// [`Fluid::step_overlapped`]).
+    /// [`Fluid::step_overlapped`]). With a pool the other planes are being swept meanwhile,
+    /// so the rule of [`Overlap::concurrent`] holds here too: populations only at those
+    /// nodes and only through [`Fluid::population_ptr`].
     ///
     /// `force_field` is the fluid's per-node force field (if enabled): the fluid itself
     /// shows none while a split step runs (`fluid.force_field()` is `None`).
@@ -1625,10 +1642,13 @@ pub struct OverlapTimes {
     pub held_s: f64,
     /// [`Overlap::after_held`].
     pub after_held_s: f64,
-    /// The concurrent phase: the longer of the two sides, plus the hand-offs.
+    /// From the end of [`Overlap::after_held`] to the end of the step: the longer of the
+    /// work (with its share of the other planes) and the other planes' sweep.
     pub concurrent_s: f64,
-    /// The sweep of the other planes and the remaining wall links (inside the concurrent
-    /// phase; 0 for the fallback, which sweeps everything in `held_s`).
+    /// From the end of [`Overlap::after_held`] to the end of the other planes' sweep (its
+    /// last member through the boundary pass; with a pool that sweep starts as soon as a
+    /// thread is done with the held chunks, so part of it may lie before); 0 when it ended
+    /// earlier, and for the fallback, which sweeps everything in `held_s`.
     pub rest_s: f64,
     /// [`Overlap::concurrent`] (inside the concurrent phase when overlapped).
     pub work_s: f64,
@@ -1759,11 +1779,11 @@ impl SplitPlan {
 /// force field; see [`Fluid::step_overlapped`]).
 struct SyncMut<P: ?Sized>(*mut P);
 
-// SAFETY: the split step hands the pointee to one member at a time (the work's thread, once
-// the held part is done); `Overlap` is `Send` and the field is plain data.
-unsafe impl<P: ?Sized> Send for SyncMut<P> {}
+// SAFETY: the split step dereferences the pointer on one member only (the work's thread,
+// once the held part is done), so the pointee only needs to move between threads.
+unsafe impl<P: ?Sized + Send> Send for SyncMut<P> {}
 // SAFETY: as above: shared among the members, dereferenced by one.
-unsafe impl<P: ?Sized> Sync for SyncMut<P> {}
+unsafe impl<P: ?Sized + Send> Sync for SyncMut<P> {}
 
 /// When the split step's work thread reached its phases, in ns since the step's start.
 struct SplitClock {
@@ -1788,6 +1808,11 @@ impl SplitClock {
     /// Stores the time since the step's start in `slot`.
     fn mark(&self, slot: &std::sync::atomic::AtomicU64) {
         slot.store(self.t0.elapsed().as_nanos() as u64, Ordering::SeqCst);
+    }
+
+    /// Stores the time since the step's start in `slot` if it is later than what is there.
+    fn mark_latest(&self, slot: &std::sync::atomic::AtomicU64) {
+        slot.fetch_max(self.t0.elapsed().as_nanos() as u64, Ordering::SeqCst);
     }
 }
 
@@ -2101,7 +2126,9 @@ impl TeamClaims {
     /// tasks in `rayon::join` never waits long: one that waited there while another member
     /// finished the boundaries (15–20 µs at d0 = 32) fell asleep and woke 50–55 µs after
     /// the last member returned (session 19's timelines). Call after
-    /// `wait_finished(len)` returned true: every member has then counted itself.
+    /// `wait_finished(len)` returned true: every member that claimed a chunk has then
+    /// counted itself. A member that comes later (the split step's work thread, after its
+    /// work) counts itself, finds nothing to claim and uncounts itself without waiting.
     fn leave_together(&self) -> bool {
         self.left.fetch_add(1, Ordering::SeqCst);
         self.wait_until(|| self.left.load(Ordering::SeqCst) >= self.members.load(Ordering::SeqCst))
@@ -2430,29 +2457,24 @@ impl<T: Real> StepCtx<'_, T> {
     /// spinning forever; test `a_panicking_team_member_does_not_hang_the_step`).
     /// Returns how many chunks this thread swept.
     fn sweep_claimed(&self, order: &[usize], team: &TeamClaims, from_back: bool) -> usize {
-        self.sweep_claimed_where(order, team, from_back, &|_| true, &|| {})
+        self.sweep_claimed_where(order, team, from_back, &|_| true)
     }
 
     /// [`StepCtx::sweep_claimed`] whose pass after the chunks takes only the boundaries `b`
     /// with `boundary(b)` (the split step's other planes leave those between two held
-    /// chunks to the held part); `completed` runs on the member whose chunk completes the
-    /// list, right after it.
+    /// chunks to the held part).
     fn sweep_claimed_where(
         &self,
         order: &[usize],
         team: &TeamClaims,
         from_back: bool,
         boundary: &dyn Fn(usize) -> bool,
-        completed: &dyn Fn(),
     ) -> usize {
         if !from_back && team.is_reserved(rayon::current_thread_index()) {
             return 0;
         }
         let _poison = PoisonOnUnwind(team);
-        let (swept, last) = self.claim_and_sweep(order, team, from_back);
-        if last {
-            completed();
-        }
+        let (swept, _) = self.claim_and_sweep(order, team, from_back);
         // A member that claimed nothing has nothing to wait for: every chunk was claimed
         // by members that wait, and the last of them to see all done takes the edges.
         if swept > 0 && team.wait_finished(order.len()) {
@@ -2655,6 +2677,26 @@ mod tests {
         }
     }
 
+    /// `Fluid::populations` of node `n` read through `Fluid::population_ptr`, element by
+    /// element (no slice of the storage that the sweep of other planes is writing).
+    fn populations_through_ptr<T: Real>(fluid: &Fluid<T>, n: usize) -> [f64; Q] {
+        let (f, len, odd) = fluid.population_ptr();
+        let geom = fluid.geometry();
+        let slot = geom.box_nodes();
+        let at = |k: usize| {
+            assert!(k < len);
+            // SAFETY: in bounds; the split step writes no population of the held interior
+            // while its work runs.
+            unsafe { f.add(k).read() }.to_f64()
+        };
+        if odd {
+            let [x, y, z] = geom.coords(n);
+            std::array::from_fn(|i| at(opposite(i) * slot + geom.neighbor_xyz(x, y, z, i, -1)))
+        } else {
+            std::array::from_fn(|i| at(i * slot + n))
+        }
+    }
+
     /// What the overlapped work saw: the velocities of the held interior after the first
     /// sweep, and whether it got the field.
     struct Probe {
@@ -2675,7 +2717,12 @@ mod tests {
                         *fa += ff[a][n].to_f64();
                     }
                 }
-                self.seen.push(fluid.density_velocity(n, f).1);
+                // `Fluid::density_velocity`'s operations, the populations read through
+                // `population_ptr` (the other planes are being swept meanwhile).
+                let (drho, j) = crate::collision::moments(&populations_through_ptr(fluid, n));
+                let rho = 1.0 + drho;
+                self.seen
+                    .push(std::array::from_fn(|a| (j[a] + 0.5 * f[a]) / rho));
             }
         }
         fn concurrent(&mut self, _: &Fluid<T>, field: Option<&mut [Vec<T>; 3]>) {
@@ -2878,7 +2925,7 @@ mod tests {
     /// The split step is the plain step, value for value (`==`, so ±0 are equal), for held
     /// spans in the middle, across the periodic seam and at the limits of the split, in both
     /// parities, for every wall rule's table layout, f64 and f32, 1 (the sequential form),
-    /// 2 and 3 threads; and the work between the sweeps sees the new time inside the held
+    /// 2 and 3 threads; and the work after the held part sees the new time inside the held
     /// span.
     #[test]
     fn split_step_equals_the_plain_step() {
@@ -2947,7 +2994,8 @@ mod tests {
 
     /// A team member that panics in a chunk makes the step panic on the caller's thread (the
     /// others stop waiting for its chunk), in the plain step and in both parts of the split
-    /// step, instead of hanging; the fluid's next step (after the panic is caught) runs.
+    /// step, instead of hanging; the fluid keeps its force field and its next step (after
+    /// the panic is caught) runs.
     #[test]
     fn a_panicking_team_member_does_not_hang_the_step() {
         struct NoWork;
@@ -2970,6 +3018,7 @@ mod tests {
             // index is a chunk of its list.
             for (case, at) in [(0, 3), (0, 11), (1, 1), (2, 0), (2, 6)] {
                 let mut f = Fluid::<f64>::new(geom.clone(), config).unwrap();
+                f.enable_force_field();
                 let chunks = [f.chunks.len(), 2, 7][case];
                 assert!(at < chunks, "case {case}: chunk {at} of {chunks}");
                 // The plain step and the held part use the first team, the other planes
@@ -2992,6 +3041,8 @@ mod tests {
                 // The held part is the first team of a split step: a panic there (case 1)
                 // and one in the other planes (case 2) both reach the caller.
                 outcomes.push(step.is_err());
+                // The split step puts the force field back before it hands the panic on.
+                assert!(f.force_field().is_some(), "case {case}: the field is lost");
                 if case > 0 {
                     assert_eq!((f.split.held.len(), f.split.rest.len()), (2, 7));
                 }
