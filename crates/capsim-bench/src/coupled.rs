@@ -101,6 +101,18 @@ pub struct CoupledResult {
 /// Untimed steps at the start of every block (see the measurement loop).
 const WARM: usize = 3;
 
+/// One block: [`WARM`] untimed calls of `step`, then `steps` timed ones; ms per step.
+fn timed_block(steps: usize, step: &mut dyn FnMut()) -> f64 {
+    for _ in 0..WARM {
+        step();
+    }
+    let t = Instant::now();
+    for _ in 0..steps {
+        step();
+    }
+    1e3 * t.elapsed().as_secs_f64() / steps as f64
+}
+
 /// Work that does nothing: a split step's sweeps alone.
 struct NoWork;
 
@@ -161,24 +173,13 @@ pub fn measure(resolution: f64, threads: usize, steps: usize, rounds: usize) -> 
     }
     let (mut tf, mut tff, mut tn, mut tp, mut ts) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    let per_step = |t: Instant| 1e3 * t.elapsed().as_secs_f64() / steps as f64;
     // Paired blocks lie next to each other: fluid, split_nop, split (the share and the two
     // parts of the extra time), then the old reference and the plain step. Each block
     // starts with WARM untimed steps: the block before it stepped another fluid, whose
     // populations push this one's out of the caches; a running scene never pays that (in
     // session 17 the share read 29–33 % with the split step alone right after the same
     // scene's plain step, and 37 % once every variant came after another one).
-    // One block: WARM untimed steps, then `steps` timed ones (ms per step).
-    let block = |step: &mut dyn FnMut()| {
-        for _ in 0..WARM {
-            step();
-        }
-        let t = Instant::now();
-        for _ in 0..steps {
-            step();
-        }
-        per_step(t)
-    };
+    let block = |step: &mut dyn FnMut()| timed_block(steps, step);
     for _ in 0..rounds {
         tf.push(block(&mut || fluid.step(force)));
         let held = sim.held_planes();
@@ -336,16 +337,7 @@ pub fn measure_options(
             sim.step().expect("coupled step");
         }
     }
-    let block = |step: &mut dyn FnMut()| {
-        for _ in 0..WARM {
-            step();
-        }
-        let t = Instant::now();
-        for _ in 0..steps {
-            step();
-        }
-        1e3 * t.elapsed().as_secs_f64() / steps as f64
-    };
+    let block = |step: &mut dyn FnMut()| timed_block(steps, step);
     let mut tf = Vec::with_capacity(rounds);
     let mut ts = vec![Vec::with_capacity(rounds); sims.len()];
     for _ in 0..rounds {

@@ -24,11 +24,12 @@
 //! [`CapsuleInTube::step`] sweeps those planes plus one on each side first, then evaluates
 //! the node velocities of the support and runs the rest of phases 2–5 on one thread beside
 //! the sweep of the other planes (`Fluid::step_overlapped`; the evaluation moved there from
-//! between the two sweeps in session 13). The order of the arithmetic is unchanged: the run
-//! is bit-identical to the plain order (tests in `tests/state.rs`). At capsule diameter 32
-//! the coupling's 1.2 thread-ms per step then cost the step 0.35–0.55 of that, the share of
-//! the sweep rate that the coupling's core does not deliver meanwhile (docs/performance.md,
-//! sessions 6, 13 and 14).
+//! between the two sweeps in session 13, and since session 19 the other threads start on
+//! the other planes as soon as the held chunks are taken). The order of the arithmetic is
+//! unchanged: the run is bit-identical to the plain order (tests in `tests/state.rs`). At
+//! capsule diameter 32 the coupling's 1.0–1.2 thread-ms per step then cost the step about
+//! half of that, the share of the sweep rate that the coupling's core does not deliver
+//! meanwhile (docs/performance.md, sessions 6, 13, 14 and 19).
 //!
 //! Units: lattice units inside; [`Observation`] reports dimensionless γ̇m t, r/R, D12 and
 //! relative errors. The migration time T* is the first time the centroid's distance to the
@@ -377,10 +378,10 @@ pub struct PhaseTimes {
     /// One-thread steps taken in the split order without overlap (held planes first, the
     /// others with the uniform-force kernel; [`CapsuleInTube::step`]).
     pub held_first_steps: u64,
-    /// The split steps' own phases, summed (held sweep, the work between the sweeps, the
-    /// concurrent phase and inside it the rest sweep and the coupling work), over the
-    /// overlapped and the held-first steps. The node evaluation is the work between the
-    /// sweeps on one thread (held-first steps); with a pool it is part of the coupling work.
+    /// The split steps' own phases, summed (held sweep, `after_held`, the concurrent phase
+    /// and inside it the rest sweep and the coupling work: `OverlapTimes`), over the
+    /// overlapped and the held-first steps. The node evaluation is `after_held` on one
+    /// thread (held-first steps); with a pool it is part of the coupling work.
     pub split: capsim_lattice::OverlapTimes,
 }
 
@@ -778,7 +779,7 @@ fn worst_marker_jump(positions: &[Vec3], previous: &[Vec3]) -> f64 {
 }
 
 /// Whether a split step with a thread pool evaluates the node velocities beside the sweep
-/// ([`SplitCoupling`]; default yes, `CAPSIM_NODE_EVAL=held` between the sweeps). Read once.
+/// ([`SplitCoupling`]; default yes, `CAPSIM_NODE_EVAL=held` in `after_held`). Read once.
 fn evaluate_beside_sweep() -> bool {
     static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
     *ON.get_or_init(|| std::env::var("CAPSIM_NODE_EVAL").map_or(true, |v| v != "held"))

@@ -515,7 +515,8 @@ impl<T: Real> Fluid<T> {
         let timed = t0.is_some();
         this.claims.reset(this.chunks.len());
         let run = || {
-            let ctx = this.step_ctx(ptr, vel, body_force, this.odd, &this.chunks);
+            let field = this.field_slices();
+            let ctx = this.step_ctx(ptr, vel, body_force, this.odd, &this.chunks, field);
             let a = timed.then(std::time::Instant::now);
             if this.pool.is_some() {
                 let threads = this.config.threads;
@@ -669,9 +670,8 @@ impl<T: Real> Fluid<T> {
             pool.install(|| {
                 let this = &*self;
                 let ctx_held =
-                    this.step_ctx_with(ptr, vel, body_force, odd, &this.split.ring, held_field);
-                let ctx_rest =
-                    this.step_ctx_with(ptr, None, body_force, odd, &this.split.ring, None);
+                    this.step_ctx(ptr, vel, body_force, odd, &this.split.ring, held_field);
+                let ctx_rest = this.step_ctx(ptr, None, body_force, odd, &this.split.ring, None);
                 let (held_list, rest_list) = (&this.split.held, &this.split.rest);
                 let in_held = &this.split.in_held;
                 let (team, team_rest) = (&this.team, &this.team_rest);
@@ -819,7 +819,8 @@ impl<T: Real> Fluid<T> {
         odd: bool,
         part: SplitPart,
     ) {
-        let ctx = self.step_ctx(ptr, vel, body_force, odd, &self.split.ring);
+        let field = self.field_slices();
+        let ctx = self.step_ctx(ptr, vel, body_force, odd, &self.split.ring, field);
         ctx.sweep(match part {
             SplitPart::Held => &self.split.held,
             SplitPart::Rest => &self.split.rest,
@@ -845,26 +846,18 @@ impl<T: Real> Fluid<T> {
         self.timing
     }
 
-    /// The context of a sweep of parity `odd` (true: an odd step) over chunks of `ring`,
-    /// with the fields this fluid has now; `vel` (from [`Fluid::velocity_out`]) receives the
-    /// collision velocity of the nodes swept with the force field.
-    fn step_ctx<'a>(
-        &'a self,
-        ptr: SyncPtr<T>,
-        vel: Option<[SyncPtr<T>; 3]>,
-        body_force: [f64; 3],
-        odd: bool,
-        ring: &'a [Range<usize>],
-    ) -> StepCtx<'a, T> {
-        let field = self
-            .force_field
+    /// This fluid's force field as the sweep's context takes it.
+    fn field_slices(&self) -> Option<[&[T]; 3]> {
+        self.force_field
             .as_ref()
-            .map(|ff| [&ff[0][..], &ff[1][..], &ff[2][..]]);
-        self.step_ctx_with(ptr, vel, body_force, odd, ring, field)
+            .map(|ff| [&ff[0][..], &ff[1][..], &ff[2][..]])
     }
 
-    /// [`Fluid::step_ctx`] with the force field `field` instead of the fluid's own.
-    fn step_ctx_with<'a>(
+    /// The context of a sweep of parity `odd` (true: an odd step) over chunks of `ring`,
+    /// with the force field `field` (the fluid's own: [`Fluid::field_slices`]) and the
+    /// other fields this fluid has now; `vel` (from [`Fluid::velocity_out`]) receives the
+    /// collision velocity of the nodes swept with the force field.
+    fn step_ctx<'a>(
         &'a self,
         ptr: SyncPtr<T>,
         vel: Option<[SyncPtr<T>; 3]>,
