@@ -673,7 +673,7 @@ impl<T: Real> Fluid<T> {
                     this.step_ctx(ptr, vel, body_force, odd, &this.split.ring, held_field);
                 let ctx_rest = this.step_ctx(ptr, None, body_force, odd, &this.split.ring, None);
                 let (held_list, rest_list) = (&this.split.held, &this.split.rest);
-                let in_held = &this.split.in_held;
+                let plan = &this.split;
                 let (team, team_rest) = (&this.team, &this.team_rest);
                 team.reset(held_list.len());
                 team_rest.reset(rest_list.len());
@@ -681,7 +681,7 @@ impl<T: Real> Fluid<T> {
                 let (field_at, work_at) = (&field_at, &work_at);
                 // The boundaries of the other planes' end pass: every one with a chunk of theirs
                 // (those between two held chunks are the held part's, applied with the field).
-                let rest_boundary = |b: usize| !in_held[b] || !in_held[(b + 1) % in_held.len()];
+                let rest_boundary = |b: usize| plan.boundary_touches(b, false);
                 // The other planes' sweep ends when the last member that swept some of them is
                 // through its boundary pass.
                 let rest_done = |swept: usize| {
@@ -711,9 +711,7 @@ impl<T: Real> Fluid<T> {
                     // part's end pass never takes one between two held chunks) make the held
                     // interior final. The boundaries between a held and another chunk go to
                     // whichever pass finds both done.
-                    ctx_held.untaken_boundaries_where(&|b| {
-                        in_held[b] || in_held[(b + 1) % in_held.len()]
-                    });
+                    ctx_held.untaken_boundaries_where(&|b| plan.boundary_touches(b, true));
                     clock.mark(&clock.held_done);
                     team_rest.set_reserved(rayon::current_thread_index());
                     // SAFETY: one member gets here (member 0), once per step, after every held
@@ -1766,6 +1764,13 @@ impl SplitPlan {
             }
         }
     }
+
+    /// Whether boundary `b` of the ring (between chunks b and b + 1) has a chunk of the held
+    /// planes (`held`) or of the others (`!held`) on at least one side.
+    fn boundary_touches(&self, b: usize, held: bool) -> bool {
+        let n = self.in_held.len();
+        self.in_held[b] == held || self.in_held[(b + 1) % n] == held
+    }
 }
 
 /// A raw pointer handed to the one team member that uses it (the split step's work and
@@ -2479,8 +2484,8 @@ impl<T: Real> StepCtx<'_, T> {
 
     /// The held part of a split step as one member of its team: chunks claimed from the
     /// front and swept, no wait at the end. True for the member whose chunk completed the
-    /// part (exactly one per step): every held chunk is then done, and nobody else waits
-    /// for the part.
+    /// part (exactly one per step): every held chunk is then done. Only the work's thread
+    /// waits for the part, and only if this is false for it.
     fn sweep_held_part(&self, order: &[usize], team: &TeamClaims) -> bool {
         let _poison = PoisonOnUnwind(team);
         self.claim_and_sweep(order, team, false).1
@@ -3101,6 +3106,54 @@ mod tests {
         assert!(!team.is_reserved(Some(0)));
     }
 
+    /// The split step's boundary passes share the ring between them: every boundary belongs
+    /// to the held part's pass, the other planes' or both (then the first to find both
+    /// chunks done takes it), and one between two held chunks only to the held part's,
+    /// which applies it with the force field before the work reads the held interior. Held
+    /// spans in the middle, across the periodic seam and at the widest split, 2 and 3
+    /// threads.
+    #[test]
+    fn split_boundaries_are_shared_between_the_passes() {
+        let nz = 40;
+        for threads in [2, 3] {
+            let mut plan = SplitPlan::with_capacity(threads);
+            for held in [(10, 12), (35, 9), (0, 20), (1, 37)] {
+                let span = no_single_plane_pieces(
+                    PlaneSpan {
+                        start: held.0,
+                        len: held.1,
+                    },
+                    nz,
+                )
+                .unwrap();
+                plan.plan(span, nz, threads);
+                let n = plan.ring.len();
+                assert_eq!(plan.in_held.len(), n);
+                let (mut both_held, mut mixed) = (0, 0);
+                for b in 0..n {
+                    let (h, r) = (
+                        plan.boundary_touches(b, true),
+                        plan.boundary_touches(b, false),
+                    );
+                    assert!(h || r, "{held:?}: boundary {b} belongs to no pass");
+                    if plan.in_held[b] && plan.in_held[(b + 1) % n] {
+                        assert!(h && !r, "{held:?}: held boundary {b} in the other pass");
+                        both_held += 1;
+                    } else if plan.in_held[b] != plan.in_held[(b + 1) % n] {
+                        assert!(h && r, "{held:?}: mixed boundary {b}");
+                        mixed += 1;
+                    } else {
+                        assert!(!h && r, "{held:?}: boundary {b} of the other planes");
+                    }
+                }
+                // The held span has `threads` chunks (one pair of boundaries per piece across
+                // the seam); two mixed boundaries, one at each end of the span.
+                assert!(both_held >= threads - 1, "{held:?}: {both_held}");
+                assert_eq!(mixed, 2, "{held:?}");
+            }
+        }
+    }
+
     /// The members that claimed chunks leave together: none returns from
     /// `leave_together` before the slowest member (here one that sleeps 30 ms in its
     /// boundary pass) has entered it, and a thread that claimed nothing is not waited for.
@@ -3109,13 +3162,13 @@ mod tests {
         let team = TeamClaims::default();
         for len in [2, 3, 7] {
             team.reset(len);
-            let (late, sleeper_entered) = (AtomicBool::new(false), AtomicBool::new(false));
+            let sleeper_entered = AtomicBool::new(false);
             // Member 0 claims first, member 1 second; then both claim freely.
             let claimed = [AtomicBool::new(false), AtomicBool::new(false)];
             let left_early: Vec<bool> = std::thread::scope(|s| {
                 let handles: Vec<_> = (0..3)
                     .map(|k| {
-                        let (team, late, entered) = (&team, &late, &sleeper_entered);
+                        let (team, entered) = (&team, &sleeper_entered);
                         let claimed = &claimed;
                         s.spawn(move || {
                             if k == 2 {
@@ -3142,7 +3195,7 @@ mod tests {
                             }
                             assert!(swept > 0, "member {k} got no chunk of {len}");
                             assert!(team.wait_finished(len));
-                            if k == 1 && !late.swap(true, Ordering::SeqCst) {
+                            if k == 1 {
                                 std::thread::sleep(std::time::Duration::from_millis(30));
                                 entered.store(true, Ordering::SeqCst);
                             }
