@@ -2294,6 +2294,17 @@ fn prefetch_entries<T: Real, E: WallUpdate<T>>(f: SyncPtr<T>, entries: &[E], inp
 }
 
 /// Everything one sweep of one step needs, shared by the threads of the sweep.
+///
+/// It lives on the stack of the thread that starts the sweep and every team member reads
+/// it for every row, so it is aligned to 128 bytes (two cache lines, the pair the adjacent-
+/// line prefetcher fetches together): no local that its owner writes meanwhile shares its
+/// lines. Session 20, d0 = 32 half tube, two threads, one process per variant: the plain
+/// step took 2.16–2.29 ms with the context where the compiler put it and 1.95–2.01 ms
+/// aligned; an unaligned build whose only change was a reordering of `Fluid::step`'s
+/// bindings (a different stack layout) was as fast as the aligned one (1.86–1.94 ms), and
+/// the split step, whose contexts sat elsewhere, was fast in both (docs/performance.md,
+/// session 20). The values are the same: only addresses change.
+#[repr(align(128))]
 struct StepCtx<'a, T: Real> {
     /// The chunks of the step, in plane order (see [`EdgeClaims`]).
     ring: &'a [Range<usize>],
