@@ -493,9 +493,8 @@ impl Fmi2Model for Capsim {
             // The lattice clock: the step count that reaches t + h (rounded), so that any
             // sequence of communication steps lands on the same lattice steps.
             let target = s.units().gamma_t_to_steps(t + h).round().max(0.0) as u64;
-            while s.steps() < target {
-                s.step().map_err(|e| e.to_string())?;
-            }
+            s.advance(target.saturating_sub(s.steps()))
+                .map_err(|e| e.to_string())?;
         });
         self.write_outputs(values)
     }

@@ -1732,6 +1732,33 @@ impl<T: Real> CapsuleInTube<T> {
         Ok(())
     }
 
+    /// Advance `n` lattice steps: `n` calls of [`CapsuleInTube::step`], the same values bit
+    /// for bit, stopping at the first error (the state is then the one that step left, as
+    /// with the calls one by one). With a thread pool the steps run inside one visit of the
+    /// pool instead of one per step: the calling thread is then a worker and each step's
+    /// team starts without the hand-off from outside and the wake-up of a worker that fell
+    /// asleep in between (session 20: 20 alternated rounds of blocks, two threads, per step
+    /// −20 % at capsule diameter 8, −3.5 % at 12, −8 % at 16, −2 % at 32, faster in 15–20 of
+    /// 20 rounds; docs/performance.md). Loops that observe or write between blocks of steps
+    /// call this for each block.
+    pub fn advance(&mut self, n: u64) -> Result<(), CapsuleError> {
+        let run = |sim: &mut Self| -> Result<(), CapsuleError> {
+            for _ in 0..n {
+                sim.step()?;
+            }
+            Ok(())
+        };
+        // Inside this pool already (a caller's own `advance`, or a step's work): no visit.
+        match self
+            .fluid
+            .thread_pool()
+            .filter(|p| p.current_thread_index().is_none())
+        {
+            Some(pool) => pool.install(|| run(self)),
+            None => run(self),
+        }
+    }
+
     /// Advance one lattice step (the six phases of the module docs).
     ///
     /// With more than one thread, the step is split (`Fluid::step_overlapped`): the planes

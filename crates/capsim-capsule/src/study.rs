@@ -58,11 +58,9 @@ pub fn run_until_migrated<T: Real>(
     record(&mut sim, &mut out)?;
     let mut stop_at = end_time;
     'run: while sim.gamma_t() < stop_at {
-        for _ in 0..every {
-            if let Err(e) = sim.step() {
-                out.stopped = Some(e.to_string());
-                break 'run;
-            }
+        if let Err(e) = sim.advance(every) {
+            out.stopped = Some(e.to_string());
+            break 'run;
         }
         record(&mut sim, &mut out)?;
         if let Some(t) = sim.migration_time() {

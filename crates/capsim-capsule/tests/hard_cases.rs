@@ -369,3 +369,22 @@ fn the_collision_velocity_is_warned_from_a_lower_pulsatile_level() {
         capsim_capsule::PULSATILE_STIFFNESS_WARNING_COLLISION
     );
 }
+
+/// `advance` stops at the first error, where the steps one by one stop, with the same error:
+/// the blow-up of the stiffness map's refused case (resolution 12, u = 0.06), two threads.
+#[test]
+fn advance_stops_at_the_first_error() {
+    let p = CapsuleParams {
+        threads: 2,
+        ..map_case(12.0, 0.06, MarkerVelocity::PostStream)
+    };
+    let mut one_by_one = CapsuleInTube::<f32>::new_beyond_stability_limits(p).unwrap();
+    let stop = first_stop(&mut one_by_one, 1000).expect("beyond the limit it blows up");
+    let mut advanced = CapsuleInTube::<f32>::new_beyond_stability_limits(p).unwrap();
+    let err = advanced
+        .advance(1000)
+        .expect_err("it blows up inside the call");
+    assert_eq!(advanced.steps(), one_by_one.steps());
+    assert!(advanced.steps() < 1000, "{}", advanced.steps());
+    assert_eq!(err.to_string(), stop.to_string());
+}

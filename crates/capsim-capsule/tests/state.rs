@@ -218,3 +218,24 @@ fn collision_velocity_runs_with_full_rk4() {
     // moves the capsule by far more than the 1e-3 allowed.
     assert!((ra - rb).abs() < 1e-3 * r0, "{ra} vs {rb}");
 }
+
+/// `advance(n)` is n calls of `step`, bit for bit, with two threads (one visit of the pool
+/// per call) and from inside the pool already (no visit), for λ = 1 and λ = 5 (the
+/// indicator's steps).
+#[test]
+fn advance_is_the_steps_one_by_one() {
+    for lambda in [1.0, 5.0] {
+        let mut one_by_one = CapsuleInTube::<f32>::new(tiny(lambda, 2)).unwrap();
+        let mut advanced = CapsuleInTube::<f32>::new(tiny(lambda, 2)).unwrap();
+        run(&mut one_by_one, 100);
+        advanced.advance(60).unwrap();
+        advanced.advance(0).unwrap();
+        let pool = advanced
+            .fluid()
+            .thread_pool()
+            .expect("two threads have a pool");
+        pool.install(|| advanced.advance(40)).unwrap();
+        assert_eq!(advanced.steps(), 100, "λ = {lambda}");
+        assert_eq!(bits(&one_by_one), bits(&advanced), "λ = {lambda}");
+    }
+}

@@ -243,11 +243,9 @@ fn drive<T: Real>(
             break;
         }
         let n = plan.output_steps.min(plan.steps - sim.steps());
-        for _ in 0..n {
-            if let Err(e) = sim.step() {
-                status = e.to_string();
-                break 'outer;
-            }
+        if let Err(e) = sim.advance(n) {
+            status = e.to_string();
+            break 'outer;
         }
         let o = sim.observe()?;
         write_row(&mut csv, &o, sim.field_stats())?;
