@@ -140,6 +140,8 @@ pub fn measure(resolution: f64, threads: usize, steps: usize, rounds: usize) -> 
         ..Default::default()
     })
     .expect("the default scene builds");
+    // Every variant at the detected level.
+    sim.set_simd_trial(false);
     let new_fluid =
         || Fluid::<f32>::new(sim.fluid().geometry().clone(), *sim.fluid().config()).expect("fluid");
     let mut fluid = new_fluid();
@@ -322,6 +324,7 @@ pub fn measure_options(
         .map(|(_, p)| {
             let mut sim = CapsuleInTube::<f32>::new(*p).expect("the option's scene builds");
             sim.set_overlap(true);
+            sim.set_simd_trial(false);
             sim
         })
         .collect();

@@ -44,6 +44,7 @@ use capsim_ibm::{
 };
 use capsim_lattice::{
     Fluid, FluidConfig, FluidError, Geometry, Overlap, PlaneSpan, PulsatileForcing, Real, Shape,
+    SimdLevel,
 };
 use capsim_membrane::{
     suggest_level, BendingParams, ElasticParams, ElementSubset, Law, Membrane, MembraneError,
@@ -351,6 +352,69 @@ impl WallRepulsion {
                 f.y -= mag * dy / rho;
             }
         }
+    }
+}
+
+/// The SIMD level by measurement: the first [`SimdTrial::BLOCKS`] blocks of
+/// [`SimdTrial::BLOCK_STEPS`] steps alternate the detected level (AVX-512) and AVX2 in the
+/// order A B B A A B B A (a drift of the host's pace then weighs on both alike), and the run
+/// goes on at the level with the smaller total, AVX2 only if it is at least
+/// [`SimdTrial::MARGIN`] faster. The values are the same at every level (the sweep and the
+/// node evaluation are the same IEEE operations in either width), so only the speed
+/// depends on the choice. Session 20's VM: whole capsule runs at resolutions 8–16 were
+/// 4–9 % faster with AVX2, the d0 = 32 coupled step 11 % faster with AVX-512, and session
+/// 19's VM ranked AVX-512 first for the fluid (docs/performance.md, session 20). Only
+/// where the detected level is AVX-512 and `CAPSIM_SIMD` does not set one.
+#[derive(Debug, Clone)]
+struct SimdTrial {
+    /// [detected, AVX2].
+    levels: [SimdLevel; 2],
+    /// Steps done in the trial.
+    steps: u64,
+    /// Seconds spent per level.
+    spent: [f64; 2],
+}
+
+impl SimdTrial {
+    /// Blocks of the trial.
+    const BLOCKS: u64 = 8;
+    /// Steps per block.
+    const BLOCK_STEPS: u64 = 64;
+    /// AVX2 must be this much faster (relative) to be kept.
+    const MARGIN: f64 = 0.02;
+
+    /// A trial for a run detected at `detected`, if there is a choice to make.
+    fn start(detected: SimdLevel) -> Option<Self> {
+        let chosen_by_hand = std::env::var_os("CAPSIM_SIMD").is_some();
+        (detected == SimdLevel::Avx512 && !chosen_by_hand).then_some(Self {
+            levels: [SimdLevel::Avx512, SimdLevel::Avx2],
+            steps: 0,
+            spent: [0.0; 2],
+        })
+    }
+
+    /// Which of `levels` block `b` runs.
+    fn slot(b: u64) -> usize {
+        [0, 1, 1, 0, 0, 1, 1, 0][(b % 8) as usize]
+    }
+
+    /// The level of the next step.
+    fn level_now(&self) -> SimdLevel {
+        self.levels[Self::slot(self.steps / Self::BLOCK_STEPS)]
+    }
+
+    /// Counts a step of `seconds` at [`SimdTrial::level_now`]; the chosen level once the
+    /// trial is complete.
+    fn stepped(&mut self, seconds: f64) -> Option<SimdLevel> {
+        self.spent[Self::slot(self.steps / Self::BLOCK_STEPS)] += seconds;
+        self.steps += 1;
+        (self.steps == Self::BLOCKS * Self::BLOCK_STEPS).then(|| {
+            if self.spent[1] < (1.0 - Self::MARGIN) * self.spent[0] {
+                self.levels[1]
+            } else {
+                self.levels[0]
+            }
+        })
     }
 }
 
@@ -1327,6 +1391,8 @@ pub struct CapsuleInTube<T: Real> {
     times: PhaseTimes,
     /// Split steps with more than one thread ([`CapsuleInTube::step`]).
     overlap: bool,
+    /// The first steps' timing of the two SIMD levels, while it runs ([`SimdTrial`]).
+    simd_trial: Option<SimdTrial>,
 }
 
 /// The dynamic state of a [`CapsuleInTube`]: with the parameters it holds, everything a
@@ -1601,7 +1667,9 @@ impl<T: Real> CapsuleInTube<T> {
             next_support: None,
             times: PhaseTimes::default(),
             overlap: overlap_enabled(),
+            simd_trial: None,
         };
+        sim.simd_trial = SimdTrial::start(sim.fluid.simd());
         sim.last = (0.0, sim.r_over_r());
         sim.update_indicator()?;
         Ok(sim)
@@ -1759,7 +1827,31 @@ impl<T: Real> CapsuleInTube<T> {
         }
     }
 
+    /// The SIMD level the lattice sweep and the node evaluation run at now.
+    pub fn simd_level(&self) -> SimdLevel {
+        self.fluid.simd()
+    }
+
+    /// Whether the first steps time the two SIMD levels and keep the faster one (the SIMD
+    /// trial: 8 blocks of 64 steps alternating AVX-512 and AVX2; on by default where the
+    /// CPU has AVX-512 and `CAPSIM_SIMD` is unset; the values do not depend on the level).
+    /// Off: the run stays at the level detected at its start (benchmarks that compare
+    /// variants at one level turn it off).
+    pub fn set_simd_trial(&mut self, on: bool) {
+        if on {
+            if self.simd_trial.is_none() {
+                self.simd_trial = SimdTrial::start(self.fluid.simd());
+            }
+        } else if let Some(t) = self.simd_trial.take() {
+            self.fluid.set_simd(t.levels[0]);
+        }
+    }
+
     /// Advance one lattice step (the six phases of the module docs).
+    ///
+    /// While the SIMD trial runs ([`CapsuleInTube::set_simd_trial`]), the step runs at the
+    /// level of its block;
+    /// the values do not depend on the level.
     ///
     /// With more than one thread, the step is split (`Fluid::step_overlapped`): the planes
     /// around the capsule's kernel support are swept first; the node velocities there are
@@ -1771,6 +1863,25 @@ impl<T: Real> CapsuleInTube<T> {
     /// `split_steps_are_bit_identical_to_plain_steps`); `CAPSIM_OVERLAP=0`
     /// switches it off.
     pub fn step(&mut self) -> Result<(), CapsuleError> {
+        let Some(trial) = self.simd_trial.as_mut() else {
+            return self.step_at_this_level();
+        };
+        let level = trial.level_now();
+        if self.fluid.simd() != level {
+            self.fluid.set_simd(level);
+        }
+        let t0 = std::time::Instant::now();
+        let result = self.step_at_this_level();
+        let trial = self.simd_trial.as_mut().expect("running");
+        if let Some(chosen) = trial.stepped(t0.elapsed().as_secs_f64()) {
+            self.fluid.set_simd(chosen);
+            self.simd_trial = None;
+        }
+        result
+    }
+
+    /// [`CapsuleInTube::step`] at the fluid's current SIMD level.
+    fn step_at_this_level(&mut self) -> Result<(), CapsuleError> {
         let t0 = std::time::Instant::now();
         let force = self.forcing.force();
         // The held planes: the support of X^n (where the field is non-zero and the markers
@@ -2350,5 +2461,49 @@ impl Preset {
             integrator: s.integrator,
             ..params
         }
+    }
+}
+
+#[cfg(test)]
+mod simd_trial_tests {
+    use super::*;
+
+    /// The trial alternates A B B A A B B A by blocks and keeps AVX2 only when it is more
+    /// than the margin faster: 10 % faster is kept, 1 % faster is not, slower is not.
+    #[test]
+    fn the_trial_keeps_the_faster_level_beyond_its_margin() {
+        let trial = || SimdTrial {
+            levels: [SimdLevel::Avx512, SimdLevel::Avx2],
+            steps: 0,
+            spent: [0.0; 2],
+        };
+        let run = |avx2_step: f64| {
+            let mut t = trial();
+            let mut order = Vec::new();
+            let total = SimdTrial::BLOCKS * SimdTrial::BLOCK_STEPS;
+            for k in 0..total {
+                let level = t.level_now();
+                if k % SimdTrial::BLOCK_STEPS == 0 {
+                    order.push(level);
+                }
+                let s = if level == SimdLevel::Avx2 {
+                    avx2_step
+                } else {
+                    1.0
+                };
+                let chosen = t.stepped(s);
+                assert_eq!(chosen.is_some(), k + 1 == total, "step {k}");
+                if let Some(c) = chosen {
+                    return (c, order);
+                }
+            }
+            unreachable!("the trial ends at its last step")
+        };
+        let (a, b) = (SimdLevel::Avx512, SimdLevel::Avx2);
+        let (chosen, order) = run(0.9);
+        assert_eq!(order, [a, b, b, a, a, b, b, a]);
+        assert_eq!(chosen, b);
+        assert_eq!(run(0.99).0, a);
+        assert_eq!(run(1.2).0, a);
     }
 }

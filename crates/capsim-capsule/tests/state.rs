@@ -239,3 +239,18 @@ fn advance_is_the_steps_one_by_one() {
         assert_eq!(bits(&one_by_one), bits(&advanced), "λ = {lambda}");
     }
 }
+
+/// The SIMD trial (the first steps alternate AVX-512 and AVX2, then keep the faster) changes
+/// no value: a run with it and one without give the same positions bit for bit, before and
+/// after the trial's end (512 steps).
+#[test]
+fn the_simd_trial_changes_no_value() {
+    let mut trial = CapsuleInTube::<f32>::new(tiny(1.0, 2)).unwrap();
+    let mut fixed = CapsuleInTube::<f32>::new(tiny(1.0, 2)).unwrap();
+    fixed.set_simd_trial(false);
+    for _ in 0..3 {
+        trial.advance(200).unwrap();
+        fixed.advance(200).unwrap();
+        assert_eq!(bits(&trial), bits(&fixed), "step {}", trial.steps());
+    }
+}

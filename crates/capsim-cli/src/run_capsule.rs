@@ -49,6 +49,10 @@ struct CapsuleSummary<'a> {
     wall_time_s: f64,
     mlups: f64,
     mlups_counts: &'static str,
+    /// The SIMD level the run went on at ("Avx512", "Avx2", "Baseline"): the faster of
+    /// AVX-512 and AVX2 over the first steps where the CPU has both (`CapsuleInTube`'s SIMD
+    /// trial), else the detected one or `CAPSIM_SIMD`'s.
+    simd_level: String,
     /// Wall time per phase of the step (s) and each phase's share of the step.
     phase_times: capsim_capsule::PhaseTimes,
     /// 1 − (time the fluid's sweeps ran)/(step time): the coupling time that no sweep hid.
@@ -319,6 +323,7 @@ fn drive<T: Real>(
         wall_time_s: wall,
         mlups,
         mlups_counts: "fluid nodes only",
+        simd_level: format!("{:?}", sim.simd_level()),
         phase_times: sim.phase_times(),
         exposed_coupling_share: {
             let t = sim.phase_times();
