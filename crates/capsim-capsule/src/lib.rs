@@ -385,8 +385,7 @@ impl SimdTrial {
 
     /// A trial for a run detected at `detected`, if there is a choice to make.
     fn start(detected: SimdLevel) -> Option<Self> {
-        let chosen_by_hand = std::env::var_os("CAPSIM_SIMD").is_some();
-        (detected == SimdLevel::Avx512 && !chosen_by_hand).then_some(Self {
+        (detected == SimdLevel::Avx512 && !SimdLevel::chosen_by_hand()).then_some(Self {
             levels: [SimdLevel::Avx512, SimdLevel::Avx2],
             steps: 0,
             spent: [0.0; 2],
@@ -1850,8 +1849,7 @@ impl<T: Real> CapsuleInTube<T> {
     /// Advance one lattice step (the six phases of the module docs).
     ///
     /// While the SIMD trial runs ([`CapsuleInTube::set_simd_trial`]), the step runs at the
-    /// level of its block;
-    /// the values do not depend on the level.
+    /// level of its block; the values do not depend on the level.
     ///
     /// With more than one thread, the step is split (`Fluid::step_overlapped`): the planes
     /// around the capsule's kernel support are swept first; the node velocities there are

@@ -254,11 +254,19 @@ impl SimdLevel {
     /// The best level this CPU supports; `CAPSIM_SIMD=baseline|avx2|avx512` lowers it.
     pub fn detect() -> Self {
         let best = Self::best_supported();
-        match std::env::var("CAPSIM_SIMD").as_deref() {
+        match std::env::var(Self::ENV).as_deref() {
             Ok("baseline") => SimdLevel::Baseline,
             Ok("avx2") if best != SimdLevel::Baseline => SimdLevel::Avx2,
             _ => best,
         }
+    }
+
+    /// The environment variable that sets the level by hand ([`SimdLevel::detect`]).
+    pub const ENV: &'static str = "CAPSIM_SIMD";
+
+    /// Whether [`SimdLevel::ENV`] sets the level by hand (any value).
+    pub fn chosen_by_hand() -> bool {
+        std::env::var_os(Self::ENV).is_some()
     }
 
     fn best_supported() -> Self {
