@@ -41,6 +41,7 @@
 use capsim_capsule::{CapsuleInTube, CapsuleParams};
 use capsim_lattice::{Fluid, Overlap};
 use serde::Serialize;
+use std::sync::Arc;
 use std::time::Instant;
 
 /// One capsule diameter.
@@ -101,16 +102,25 @@ pub struct CoupledResult {
 /// Untimed steps at the start of every block (see the measurement loop).
 const WARM: usize = 3;
 
-/// One block: [`WARM`] untimed calls of `step`, then `steps` timed ones; ms per step.
-fn timed_block(steps: usize, step: &mut dyn FnMut()) -> f64 {
-    for _ in 0..WARM {
-        step();
-    }
-    let t = Instant::now();
-    for _ in 0..steps {
-        step();
-    }
-    1e3 * t.elapsed().as_secs_f64() / steps as f64
+/// One block: [`WARM`] untimed calls of `step`, then `steps` timed ones; ms per step. The
+/// block runs in one visit of the variant's thread pool with its other workers kept awake
+/// ([`capsim_lattice::run_awake`]), as `capsim run` and the FMU step a capsule
+/// (`CapsuleInTube::advance`) and a fluid: no variant pays a hand-off per step.
+fn timed_block(
+    steps: usize,
+    pool: Option<Arc<rayon::ThreadPool>>,
+    step: &mut (dyn FnMut() + Send),
+) -> f64 {
+    capsim_lattice::run_awake(pool.as_deref(), || {
+        for _ in 0..WARM {
+            step();
+        }
+        let t = Instant::now();
+        for _ in 0..steps {
+            step();
+        }
+        1e3 * t.elapsed().as_secs_f64() / steps as f64
+    })
 }
 
 /// Work that does nothing: a split step's sweeps alone.
@@ -181,16 +191,23 @@ pub fn measure(resolution: f64, threads: usize, steps: usize, rounds: usize) -> 
     // populations push this one's out of the caches; a running scene never pays that (in
     // session 17 the share read 29–33 % with the split step alone right after the same
     // scene's plain step, and 37 % once every variant came after another one).
-    let block = |step: &mut dyn FnMut()| timed_block(steps, step);
+    let block = |pool, step: &mut (dyn FnMut() + Send)| timed_block(steps, pool, step);
+    let pools = [&fluid, &split_nop, sim.fluid(), &fluid_field].map(Fluid::thread_pool);
     for _ in 0..rounds {
-        tf.push(block(&mut || fluid.step(force)));
+        tf.push(block(pools[0].clone(), &mut || fluid.step(force)));
         let held = sim.held_planes();
-        tn.push(block(&mut || step_nop(&mut split_nop, held)));
+        tn.push(block(pools[1].clone(), &mut || {
+            step_nop(&mut split_nop, held)
+        }));
         sim.set_overlap(true);
-        ts.push(block(&mut || sim.step().expect("coupled step")));
-        tff.push(block(&mut || fluid_field.step(force)));
+        ts.push(block(pools[2].clone(), &mut || {
+            sim.step().expect("coupled step")
+        }));
+        tff.push(block(pools[3].clone(), &mut || fluid_field.step(force)));
         sim.set_overlap(false);
-        tp.push(block(&mut || sim.step().expect("coupled step")));
+        tp.push(block(pools[2].clone(), &mut || {
+            sim.step().expect("coupled step")
+        }));
     }
     let best = |v: &[f64]| v.iter().copied().fold(f64::INFINITY, f64::min);
     let (fluid_best_ms, split_best_ms) = (best(&tf), best(&ts));
@@ -340,13 +357,15 @@ pub fn measure_options(
             sim.step().expect("coupled step");
         }
     }
-    let block = |step: &mut dyn FnMut()| timed_block(steps, step);
+    let block = |pool, step: &mut (dyn FnMut() + Send)| timed_block(steps, pool, step);
     let mut tf = Vec::with_capacity(rounds);
     let mut ts = vec![Vec::with_capacity(rounds); sims.len()];
     for _ in 0..rounds {
-        tf.push(block(&mut || fluid.step(force)));
+        tf.push(block(fluid.thread_pool(), &mut || fluid.step(force)));
         for (sim, t) in sims.iter_mut().zip(ts.iter_mut()) {
-            t.push(block(&mut || sim.step().expect("coupled step")));
+            t.push(block(sim.fluid().thread_pool(), &mut || {
+                sim.step().expect("coupled step")
+            }));
         }
     }
     options

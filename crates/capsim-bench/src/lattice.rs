@@ -112,23 +112,28 @@ fn measure_one<T: Real>(
         fluid.step(force);
     }
     // Blocks of an even number of steps (both parities of the AA pattern), each at least
-    // BLOCK_SECONDS long.
-    let mut steps = 0u64;
-    let mut best_block = f64::INFINITY;
-    let mut blocks = 0;
-    let start = Instant::now();
-    while start.elapsed().as_secs_f64() < min_seconds || steps < 4 {
-        let (t0, mut n) = (Instant::now(), 0u64);
-        while t0.elapsed().as_secs_f64() < BLOCK_SECONDS.min(min_seconds) || n < 2 {
-            fluid.step(force);
-            fluid.step(force);
-            n += 2;
+    // BLOCK_SECONDS long, in one visit of the fluid's thread pool with its other workers kept
+    // awake (`run_awake`, as `capsim run` steps a fluid).
+    let pool = fluid.thread_pool();
+    let (steps, best_block, blocks, secs) = capsim_lattice::run_awake(pool.as_deref(), || {
+        let mut steps = 0u64;
+        let mut best_block = f64::INFINITY;
+        let mut blocks = 0;
+        let start = Instant::now();
+        while start.elapsed().as_secs_f64() < min_seconds || steps < 4 {
+            let (t0, mut n) = (Instant::now(), 0u64);
+            while t0.elapsed().as_secs_f64() < BLOCK_SECONDS.min(min_seconds) || n < 2 {
+                fluid.step(force);
+                fluid.step(force);
+                n += 2;
+            }
+            best_block = best_block.min(t0.elapsed().as_secs_f64() / n as f64);
+            steps += n;
+            blocks += 1;
         }
-        best_block = best_block.min(t0.elapsed().as_secs_f64() / n as f64);
-        steps += n;
-        blocks += 1;
-    }
-    let secs = start.elapsed().as_secs_f64() / steps as f64;
+        let secs = start.elapsed().as_secs_f64() / steps as f64;
+        (steps, best_block, blocks, secs)
+    });
     fluid.check(force).expect("bench run stays healthy");
     let mlups = fluid_nodes as f64 / secs / 1e6;
     let mlups_best_block = fluid_nodes as f64 / best_block / 1e6;

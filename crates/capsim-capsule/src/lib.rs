@@ -1806,8 +1806,9 @@ impl<T: Real> CapsuleInTube<T> {
     /// team starts without the hand-off from outside and the wake-up of a worker that fell
     /// asleep in between (session 20: 20 alternated rounds of blocks, two threads, per step
     /// −20 % at capsule diameter 8, −3.5 % at 12, −8 % at 16, −2 % at 32, faster in 15–20 of
-    /// 20 rounds; docs/performance.md). Loops that observe or write between blocks of steps
-    /// call this for each block.
+    /// 20 rounds; docs/performance.md), and the pool's other workers stay awake until the
+    /// block ends ([`capsim_lattice::run_awake`]; session 21: the default scene 4–6 % faster).
+    /// Loops that observe or write between blocks of steps call this for each block.
     pub fn advance(&mut self, n: u64) -> Result<(), CapsuleError> {
         let run = |sim: &mut Self| -> Result<(), CapsuleError> {
             for _ in 0..n {
@@ -1815,15 +1816,10 @@ impl<T: Real> CapsuleInTube<T> {
             }
             Ok(())
         };
-        // Inside this pool already (a caller's own `advance`, or a step's work): no visit.
-        match self
-            .fluid
-            .thread_pool()
-            .filter(|p| p.current_thread_index().is_none())
-        {
-            Some(pool) => pool.install(|| run(self)),
-            None => run(self),
-        }
+        // One visit of the pool with its other workers kept stealing (none inside this pool
+        // already: a caller's own `advance`, or a step's work).
+        let pool = self.fluid.thread_pool();
+        capsim_lattice::run_awake(pool.as_deref(), || run(self))
     }
 
     /// The SIMD level the lattice sweep and the node evaluation run at now.

@@ -329,11 +329,14 @@ fn drive<T: Real>(scene: &Scene, plan: &Plan, origin: &str, out: &Path) -> Resul
         let to_output = plan.output_steps - step % plan.output_steps;
         let to_check = plan.check_steps - step % plan.check_steps;
         let chunk = to_output.min(to_check).min(plan.steps - step);
-        // The inner loop: no allocation, no I/O.
-        for _ in 0..chunk {
-            fluid.step(forcing.force());
-            forcing.advance(1.0);
-        }
+        // The inner loop: no allocation, no I/O; one visit of the thread pool per chunk.
+        let pool = fluid.thread_pool();
+        capsim_lattice::run_awake(pool.as_deref(), || {
+            for _ in 0..chunk {
+                fluid.step(forcing.force());
+                forcing.advance(1.0);
+            }
+        });
         step += chunk;
         if step.is_multiple_of(plan.output_steps) || step == plan.steps {
             last = sample(&fluid, &forcing, &mut csv, &mut fit)?;

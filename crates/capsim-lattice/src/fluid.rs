@@ -1967,6 +1967,59 @@ fn split_planes(planes: Range<usize>, parts: usize, out: &mut Vec<Range<usize>>)
     }
 }
 
+/// Runs `f` inside `pool` with the pool's other workers kept stealing work until `f`
+/// returns: a block of time steps in one visit of the pool, whose teams start without a
+/// hand-off from outside and without waking a worker that fell asleep between two steps.
+///
+/// `f` runs on the calling thread, which becomes a worker of `pool` for the duration (as
+/// with `pool.install`). Each other worker runs a loop (`keep_stealing`): it takes every job the
+/// steps hand out (a team member's half of a `rayon::join`, a parallel loop's pieces) and,
+/// when there is none, yields its core to the operating system instead of sleeping on
+/// rayon's condition variable. Without it a worker idle for longer than rayon's few dozen
+/// spin rounds sleeps, and the next step's team waits for its wake-up: at capsule diameter
+/// 12 on two threads the second member joined the held sweep 13–53 µs after the first
+/// (0.4 ms steps), against 0.7–1.9 µs kept stealing (session 21, docs/performance.md). The
+/// values are those of the same calls without it: only who runs which job, and when,
+/// changes. Without a pool, or already inside this pool (a block nested in a step's work),
+/// `f` just runs. A panic in `f` stops the other workers' loops first, then resumes.
+pub fn run_awake<R: Send>(pool: Option<&rayon::ThreadPool>, f: impl FnOnce() -> R + Send) -> R {
+    let Some(pool) = pool.filter(|p| p.current_thread_index().is_none()) else {
+        return f();
+    };
+    pool.install(|| {
+        let done = AtomicBool::new(false);
+        rayon::scope(|s| {
+            for _ in 1..rayon::current_num_threads() {
+                s.spawn(|_| keep_stealing(&done));
+            }
+            // Set on return and on unwind alike, so that the scope's end never waits for a
+            // loop that nobody stops.
+            let _stop = StopOnDrop(&done);
+            f()
+        })
+    })
+}
+
+/// Sets its flag when dropped (on return or unwind): [`run_awake`]'s stop signal.
+struct StopOnDrop<'a>(&'a AtomicBool);
+
+impl Drop for StopOnDrop<'_> {
+    fn drop(&mut self) {
+        self.0.store(true, Ordering::Release);
+    }
+}
+
+/// A worker's loop in [`run_awake`] until `done`: run one pending job of the pool if there
+/// is one (`rayon::yield_now`), else yield the core (`sched_yield`: another thread that
+/// needs the core gets it, as with rayon's own idle rounds, which end in sleep).
+fn keep_stealing(done: &AtomicBool) {
+    while !done.load(Ordering::Acquire) {
+        if rayon::yield_now() != Some(rayon::Yield::Executed) {
+            std::thread::yield_now();
+        }
+    }
+}
+
 /// Runs `f(0)` … `f(n − 1)` as one rayon task each (a tree of joins: no allocation), on the
 /// current pool; the first on the calling thread.
 fn run_team(n: usize, f: &(impl Fn(usize) + Sync)) {
@@ -3619,5 +3672,82 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// `run_awake` returns what its block returns, runs the block on the calling thread as a
+    /// worker of the pool, lets the other worker run the block's jobs, and steps a tube to the
+    /// same populations as the plain steps, bit for bit.
+    #[test]
+    fn run_awake_runs_the_block_in_the_pool_with_the_same_values() {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        let (inside, other) = run_awake(Some(&pool), || {
+            let me = rayon::current_thread_index();
+            // The second half of a join runs on the other worker once that one steals it
+            // (at once while it is kept stealing); wait for that, 10 s at most.
+            let mut other = None;
+            let start = std::time::Instant::now();
+            while other.is_none() && start.elapsed().as_secs() < 10 {
+                let (_, b) = rayon::join(
+                    || std::thread::sleep(std::time::Duration::from_millis(1)),
+                    rayon::current_thread_index,
+                );
+                other = b.filter(|&b| Some(b) != me);
+            }
+            (me, other)
+        });
+        assert!(inside.is_some(), "the block runs on a worker of the pool");
+        assert!(other.is_some(), "the other worker ran a job of the block");
+        // Nested: already inside the pool, the block just runs.
+        let nested = pool.install(|| run_awake(Some(&pool), || 7));
+        assert_eq!(nested, 7);
+        assert_eq!(run_awake(None, || 8), 8);
+        // The same steps inside and outside.
+        let geom = Geometry::tube(4.5, [0.3137, 0.2718], 8).unwrap();
+        let config = FluidConfig {
+            tau: 0.8,
+            threads: 2,
+            ..Default::default()
+        };
+        let (mut a, mut b) = (
+            Fluid::<f32>::new(geom.clone(), config).unwrap(),
+            Fluid::<f32>::new(geom, config).unwrap(),
+        );
+        for _ in 0..6 {
+            a.step([0.0, 0.0, 1e-5]);
+        }
+        let pool_b = b.thread_pool();
+        run_awake(pool_b.as_deref(), || {
+            for _ in 0..6 {
+                b.step([0.0, 0.0, 1e-5]);
+            }
+        });
+        assert_eq!(a.f, b.f, "populations after the same steps");
+    }
+
+    /// A panic in the block stops the other workers' loops and reaches the caller: the call
+    /// neither hangs nor loses the panic (the check runs on its own thread with a deadline).
+    #[test]
+    fn run_awake_passes_a_panic_on_without_hanging() {
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(2)
+                .build()
+                .unwrap();
+            let caught = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                run_awake(Some(&pool), || -> u32 { panic!("in the block") })
+            }));
+            // Afterwards the pool still works (its workers left their loops).
+            let after = run_awake(Some(&pool), || 5);
+            tx.send((caught.is_err(), after)).unwrap();
+        });
+        let (panicked, after) = rx
+            .recv_timeout(std::time::Duration::from_secs(30))
+            .expect("run_awake returned within 30 s after a panic in its block");
+        assert!(panicked, "the panic reaches the caller");
+        assert_eq!(after, 5);
     }
 }

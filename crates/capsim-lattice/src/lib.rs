@@ -24,8 +24,8 @@ pub mod real;
 
 pub use collision::Collision;
 pub use fluid::{
-    FieldStats, Fluid, FluidConfig, FluidError, FluidState, Overlap, OverlapTimes, PlaneSpan,
-    StepTimings,
+    run_awake, FieldStats, Fluid, FluidConfig, FluidError, FluidState, Overlap, OverlapTimes,
+    PlaneSpan, StepTimings,
 };
 pub use forcing::PulsatileForcing;
 pub use geometry::{Geometry, GeometryError, Shape, WallRule};
