@@ -699,6 +699,8 @@ struct SplitCoupling<'a, 'b> {
     /// The centroid after the step (see [`couple_after_fluid_step`]) once the work is done.
     result: Result<Vec3, CapsuleError>,
     evaluate_beside: bool,
+    /// The evaluation ran in `after_held` this step.
+    evaluated: bool,
     /// The positions before the markers move (the per-step speed check), copied in the
     /// concurrent phase.
     previous: &'a mut Vec<Vec3>,
@@ -722,13 +724,16 @@ impl SplitCoupling<'_, '_> {
 
 impl<T: Real> Overlap<T> for SplitCoupling<'_, '_> {
     fn after_held(&mut self, fluid: &Fluid<T>, field: Option<&[Vec<T>; 3]>) {
-        if !self.evaluate_beside {
+        // Where the other members help first (the coupling is the critical path), the
+        // evaluation's plane tasks run on every member before they sweep.
+        self.evaluated = !self.evaluate_beside || fluid.split_help();
+        if self.evaluated {
             self.evaluate(fluid, field);
         }
     }
 
     fn concurrent(&mut self, fluid: &Fluid<T>, field: Option<&mut [Vec<T>; 3]>) {
-        if self.evaluate_beside && self.result.is_ok() {
+        if !self.evaluated && self.result.is_ok() {
             self.evaluate(fluid, field.as_deref());
         }
         if self.result.is_err() {
@@ -1933,6 +1938,7 @@ impl<T: Real> CapsuleInTube<T> {
                 // Replaced by the coupling's own result (a step that fails says so).
                 result: Ok(Vec3::ZERO),
                 evaluate_beside: self.fluid.thread_pool().is_some() && evaluate_beside_sweep(),
+                evaluated: false,
                 previous: &mut self.previous,
                 track: None,
             };

@@ -173,6 +173,9 @@ pub struct Fluid<T: Real> {
     /// Work lists of a split step, rebuilt in place each split step (capacity reserved at
     /// construction, so no allocation in the time-step loop).
     split: SplitPlan,
+    /// Whether the other members of a split step help the work's `after_held` before they
+    /// sweep the other planes, and what decides it ([`SplitHelp`]).
+    split_help: SplitHelp,
     config: FluidConfig,
     omega_plus: T,
     omega_minus: T,
@@ -328,6 +331,7 @@ impl<T: Real> Fluid<T> {
             claims,
             team: TeamClaims::default(),
             team_rest: TeamClaims::default(),
+            split_help: SplitHelp::default(),
             split,
             link_lag,
             simd: SimdLevel::detect(),
@@ -640,6 +644,7 @@ impl<T: Real> Fluid<T> {
         self.split.plan(held, nz, threads);
         self.claims.reset(self.split.ring.len());
         let pool = self.pool.clone().expect("checked above");
+        let help = self.split_help.on;
         let odd = self.odd;
         let vel = self.velocity_out((held.start, held.len));
         let ptr = SyncPtr(self.f.as_mut_ptr());
@@ -696,6 +701,17 @@ impl<T: Real> Fluid<T> {
                     // as soon as no held chunk is left.
                     let last = ctx_held.sweep_held_part(held_list, team);
                     if i != 0 {
+                        if help {
+                            // Run the pool's jobs (the work's parallel loops in
+                            // `after_held`) until it is done, or a member panicked.
+                            while clock.after_held_done.load(Ordering::Acquire) == 0
+                                && !team.is_poisoned()
+                            {
+                                if rayon::yield_now() != Some(rayon::Yield::Executed) {
+                                    std::hint::spin_loop();
+                                }
+                            }
+                        }
                         rest_done(ctx_rest.sweep_claimed_where(
                             rest_list,
                             team_rest,
@@ -718,8 +734,11 @@ impl<T: Real> Fluid<T> {
                     // chunk is done; the work and the field are touched by no one else until the
                     // team is over (see `held_field`).
                     let (work, field) = unsafe { (&mut *work_at.0, &mut *field_at.0) };
-                    work.after_held(this, field.as_ref());
-                    clock.mark(&clock.after_held_done);
+                    {
+                        // Marked on unwind too: a member waiting for it must not spin on.
+                        let _done = MarkOnDrop(clock, &clock.after_held_done);
+                        work.after_held(this, field.as_ref());
+                    }
                     work.concurrent(this, field.as_mut());
                     clock.mark(&clock.work_done);
                     // Then chunks from the far end of the list, towards the others.
@@ -756,6 +775,7 @@ impl<T: Real> Fluid<T> {
             overlapped: true,
             sequential: false,
         };
+        self.split_help.update(work_end_s - rest_end_s, total_s);
         self.record_split_timing(&times, t0);
         times
     }
@@ -832,6 +852,14 @@ impl<T: Real> Fluid<T> {
             acc.total_s += t0.elapsed().as_secs_f64();
             acc.steps += 1;
         }
+    }
+
+    /// Whether the next split step's other members first help the work's `after_held` (its
+    /// parallel loops) before they sweep the planes outside the held span (measured at every split step: the work ended more than 2 % of the step after the sweep, in a moving mean; `CAPSIM_SPLIT_HELP=on|off` fixes it).
+    /// A work that has parallel work to do before the concurrent phase (the coupling's node
+    /// evaluation) does it in `after_held` when this is true.
+    pub fn split_help(&self) -> bool {
+        self.split_help.on
     }
 
     /// Switch on step timing (two clock reads per phase and step).
@@ -2020,6 +2048,67 @@ fn keep_stealing(done: &AtomicBool) {
     }
 }
 
+/// Who does the first part of a split step's work: the work's thread alone, beside the
+/// sweep of the other planes (off), or every member first, then the sweep (on).
+///
+/// When the work is the critical path (a small capsule in a long tube: at capsule
+/// diameter 12 the coupling's thread ends 40–50 µs after the other member's last chunk of a
+/// 0.35 ms step), the other members run its parallel loops in `after_held` first (the node
+/// evaluation) and sweep afterwards; when the sweep is the critical path (diameter 16 and
+/// up), they sweep at once (session 21, docs/performance.md). Decided from the steps
+/// themselves: `lead`, a moving mean (weight 1/8) of how much later the work ended than
+/// the other planes' sweep, as a fraction of the step; on above +2 %, off below −5 %, so
+/// a balanced step does not flip at every step. Only which thread runs which job changes,
+/// never a value. `CAPSIM_SPLIT_HELP=on|off` fixes it (comparisons).
+#[derive(Debug, Clone, Copy, Default)]
+struct SplitHelp {
+    on: bool,
+    lead: f64,
+    /// A fixed choice instead of the measured one (tests; `CAPSIM_SPLIT_HELP`).
+    fixed: Option<bool>,
+}
+
+impl SplitHelp {
+    /// Takes one split step: its work ended `work_minus_rest_s` after the other planes'
+    /// sweep (negative: before), in a step of `total_s`.
+    fn update(&mut self, work_minus_rest_s: f64, total_s: f64) {
+        if let Some(fixed) = self.fixed.or_else(split_help_fixed) {
+            self.on = fixed;
+            return;
+        }
+        if !(total_s > 0.0 && work_minus_rest_s.is_finite()) {
+            return;
+        }
+        self.lead += (work_minus_rest_s / total_s - self.lead) / 8.0;
+        if !self.on && self.lead > 0.02 {
+            self.on = true;
+        } else if self.on && self.lead < -0.05 {
+            self.on = false;
+        }
+    }
+}
+
+/// `CAPSIM_SPLIT_HELP=on|off` (read once): a fixed [`SplitHelp`].
+fn split_help_fixed() -> Option<bool> {
+    static FIXED: std::sync::OnceLock<Option<bool>> = std::sync::OnceLock::new();
+    *FIXED.get_or_init(|| match std::env::var("CAPSIM_SPLIT_HELP").as_deref() {
+        Ok("on") => Some(true),
+        Ok("off") => Some(false),
+        _ => None,
+    })
+}
+
+/// Marks its slot of the split clock when dropped (on return or unwind).
+struct MarkOnDrop<'a>(&'a SplitClock, &'a std::sync::atomic::AtomicU64);
+
+impl Drop for MarkOnDrop<'_> {
+    fn drop(&mut self) {
+        // At least 1 ns: 0 is "not yet" for a member waiting on it.
+        let t = (self.0.t0.elapsed().as_nanos() as u64).max(1);
+        self.1.store(t, Ordering::SeqCst);
+    }
+}
+
 /// Runs `f(0)` … `f(n − 1)` as one rayon task each (a tree of joins: no allocation), on the
 /// current pool; the first on the calling thread.
 fn run_team(n: usize, f: &(impl Fn(usize) + Sync)) {
@@ -2107,6 +2196,11 @@ impl TeamClaims {
         self.left.store(0, Ordering::SeqCst);
         self.poisoned.store(false, Ordering::SeqCst);
         self.reserved.store(0, Ordering::SeqCst);
+    }
+
+    /// Whether a member panicked in this part.
+    fn is_poisoned(&self) -> bool {
+        self.poisoned.load(Ordering::SeqCst)
     }
 
     /// Reserves pool thread `index` for claims from the back (until the next reset).
@@ -2917,7 +3011,12 @@ mod tests {
         }
     }
 
-    fn compare<T: Real>(threads: usize, wall: WallRule, spans: &[(usize, usize)]) {
+    fn compare<T: Real>(
+        threads: usize,
+        wall: WallRule,
+        spans: &[(usize, usize)],
+        help: Option<bool>,
+    ) {
         let nz = 24;
         let geom = Geometry::tube(5.3, [0.31, 0.62], nz).unwrap();
         let config = FluidConfig {
@@ -2930,6 +3029,13 @@ mod tests {
         for &(start, len) in spans {
             let mut plain = Fluid::<T>::new(geom.clone(), config).unwrap();
             let mut split = Fluid::<T>::new(geom.clone(), config).unwrap();
+            if let Some(on) = help {
+                split.split_help = SplitHelp {
+                    on,
+                    fixed: Some(on),
+                    ..SplitHelp::default()
+                };
+            }
             // The force lives in the interior of the held span (its first and last plane
             // excluded), as the contract asks.
             let inside = |z: usize| (1..len.saturating_sub(1)).contains(&((z + nz - start) % nz));
@@ -2959,6 +3065,9 @@ mod tests {
                     assert_eq!(times.sequential, fits, "span {start}+{len}");
                 }
                 assert!(probe.got_field);
+                if let Some(h) = help.filter(|_| times.overlapped) {
+                    assert_eq!(split.split_help(), h, "the fixed choice holds");
+                }
                 for (k, &n) in interior.iter().enumerate() {
                     let f = plain.total_force(n, body);
                     assert_eq!(plain.density_velocity(n, f).1, probe.seen[k], "node {n}");
@@ -2994,15 +3103,21 @@ mod tests {
         // (3, 23) leaves one plane: the fallback (plain step, then the work on the pool).
         let spans = [(5, 8), (20, 9), (0, 2), (1, 22), (23, 3), (3, 23)];
         for wall in [WallRule::Bouzidi, WallRule::Halfway, WallRule::Cli] {
-            compare::<f64>(2, wall, &spans);
+            compare::<f64>(2, wall, &spans, None);
         }
-        compare::<f32>(3, WallRule::Bouzidi, &spans);
+        compare::<f32>(3, WallRule::Bouzidi, &spans, None);
+        // The other members first help the work's `after_held`, then sweep (SplitHelp),
+        // and the other order fixed: the same populations.
+        for help in [true, false] {
+            compare::<f64>(2, WallRule::Bouzidi, &spans, Some(help));
+            compare::<f32>(3, WallRule::Halfway, &spans, Some(help));
+        }
         // One thread: no pool, the same phases in sequence (held planes first), or the
         // fallback (plain step, then both calls) for the span that leaves one plane.
         for wall in [WallRule::Bouzidi, WallRule::Halfway, WallRule::Cli] {
-            compare::<f64>(1, wall, &spans);
+            compare::<f64>(1, wall, &spans, None);
         }
-        compare::<f32>(1, WallRule::Bouzidi, &spans);
+        compare::<f32>(1, WallRule::Bouzidi, &spans, None);
     }
 
     /// The plain step's team sweep (session 18) gives the populations of the one-thread
@@ -3078,8 +3193,18 @@ mod tests {
             let mut outcomes = Vec::new();
             // The plain step (12 chunks), the held part (2), the other planes (7); each
             // index is a chunk of its list.
-            for (case, at) in [(0, 3), (0, 11), (1, 1), (2, 0), (2, 6)] {
+            // With the other members helping the work first (SplitHelp) and without.
+            let cases = [(0, 3), (0, 11), (1, 0), (1, 1), (2, 0), (2, 6)];
+            for (help, (case, at)) in [false, true]
+                .into_iter()
+                .flat_map(|h| cases.map(|c| (h, c)))
+            {
                 let mut f = Fluid::<f64>::new(geom.clone(), config).unwrap();
+                f.split_help = SplitHelp {
+                    on: help,
+                    fixed: Some(help),
+                    ..SplitHelp::default()
+                };
                 f.enable_force_field();
                 let chunks = [f.chunks.len(), 2, 7][case];
                 assert!(at < chunks, "case {case}: chunk {at} of {chunks}");
@@ -3116,7 +3241,7 @@ mod tests {
         let outcomes = rx
             .recv_timeout(std::time::Duration::from_secs(60))
             .expect("a panicking team member hung the step");
-        assert_eq!(outcomes, vec![true; 5]);
+        assert_eq!(outcomes, vec![true; 12]);
     }
 
     /// Team claims hand every chunk out exactly once, the front claims in increasing and
@@ -3749,5 +3874,46 @@ mod tests {
             .expect("run_awake returned within 30 s after a panic in its block");
         assert!(panicked, "the panic reaches the caller");
         assert_eq!(after, 5);
+    }
+
+    /// The help choice follows the measured lead with hysteresis: on once the work has
+    /// ended more than 2 % of the step after the other planes' sweep in its moving mean,
+    /// off once it ends more than 5 % before, never flipping for a balanced step; a fixed
+    /// choice overrides it.
+    #[test]
+    fn split_help_follows_the_lead_with_hysteresis() {
+        let mut h = SplitHelp::default();
+        for _ in 0..100 {
+            h.update(0.0, 1.0);
+        }
+        assert!(!h.on, "balanced: stays off");
+        // The work 10 % later: the mean passes 2 % within a few steps.
+        let mut steps = 0;
+        while !h.on {
+            h.update(0.1, 1.0);
+            steps += 1;
+            assert!(steps < 10, "switches on within a few steps");
+        }
+        assert!(
+            steps >= 2,
+            "one step alone does not switch it (mean weight 1/8)"
+        );
+        for _ in 0..100 {
+            h.update(0.0, 1.0);
+        }
+        assert!(h.on, "balanced: stays on");
+        for _ in 0..100 {
+            h.update(-0.2, 1.0);
+        }
+        assert!(!h.on, "the sweep 20 % later: off");
+        h.update(f64::NAN, 1.0);
+        h.update(0.1, 0.0);
+        assert!(
+            !h.on && h.lead.is_finite(),
+            "unmeasured steps change nothing"
+        );
+        h.fixed = Some(true);
+        h.update(-1.0, 1.0);
+        assert!(h.on, "fixed");
     }
 }
