@@ -677,7 +677,10 @@ fn forces_and_spread<T: Real>(
 /// phase, on the coupling's thread (its planes are rayon tasks; the other threads sweep as
 /// a team that claims chunks outside rayon's scheduler, so they take such tasks only before
 /// or after their part of the sweep, and the coupling's thread joins the sweep once its
-/// work is done; the values are the same either way). Its nodes, the interior of the held
+/// work is done; the values are the same either way). Where the coupling is the step's
+/// critical path (`Fluid::split_help`, measured every step: a small capsule in a long tube),
+/// it runs in `after_held` instead, where the other members run its plane tasks before they
+/// sweep (session 21). Its nodes, the interior of the held
 /// planes, are final after the held sweep and nothing writes them meanwhile. Until session
 /// 18 the split step had a phase between the two sweeps in which both threads waited for
 /// an evaluation there (0.33–0.35 ms of a 3.71–3.84 ms step at d0 = 32, session 12's code);
