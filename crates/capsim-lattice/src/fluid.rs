@@ -703,12 +703,14 @@ impl<T: Real> Fluid<T> {
                     if i != 0 {
                         if help {
                             // Run the pool's jobs (the work's parallel loops in
-                            // `after_held`) until it is done, or a member panicked.
+                            // `after_held`) until it is done, or a member panicked; between
+                            // jobs the core goes to whoever needs it (an oversubscribed
+                            // host may have descheduled the work's thread).
                             while clock.after_held_done.load(Ordering::Acquire) == 0
                                 && !team.is_poisoned()
                             {
                                 if rayon::yield_now() != Some(rayon::Yield::Executed) {
-                                    std::hint::spin_loop();
+                                    std::thread::yield_now();
                                 }
                             }
                         }
@@ -855,9 +857,11 @@ impl<T: Real> Fluid<T> {
     }
 
     /// Whether the next split step's other members first help the work's `after_held` (its
-    /// parallel loops) before they sweep the planes outside the held span (measured at every split step: the work ended more than 2 % of the step after the sweep, in a moving mean; `CAPSIM_SPLIT_HELP=on|off` fixes it).
-    /// A work that has parallel work to do before the concurrent phase (the coupling's node
-    /// evaluation) does it in `after_held` when this is true.
+    /// parallel loops) before they sweep the planes outside the held span. Measured at every
+    /// split step: on once the work has ended more than 2 % of the step after the sweep (a
+    /// moving mean), off below −5 %; `CAPSIM_SPLIT_HELP=on|off` fixes it. A work that has
+    /// parallel work to do before the concurrent phase (the coupling's node evaluation)
+    /// does it in `after_held` when this is true.
     pub fn split_help(&self) -> bool {
         self.split_help.on
     }
