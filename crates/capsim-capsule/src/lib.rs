@@ -1815,7 +1815,7 @@ impl<T: Real> CapsuleInTube<T> {
     /// asleep in between (session 20: 20 alternated rounds of blocks, two threads, per step
     /// −20 % at capsule diameter 8, −3.5 % at 12, −8 % at 16, −2 % at 32, faster in 15–20 of
     /// 20 rounds; docs/performance.md), and the pool's other workers stay awake until the
-    /// block ends ([`capsim_lattice::run_awake`]; session 21: the default scene 4–6 % faster).
+    /// block ends ([`capsim_lattice::run_awake`]; session 21: the default scene 9–10 % faster).
     /// Loops that observe or write between blocks of steps call this for each block.
     pub fn advance(&mut self, n: u64) -> Result<(), CapsuleError> {
         let run = |sim: &mut Self| -> Result<(), CapsuleError> {

@@ -1835,9 +1835,13 @@ impl SplitClock {
         }
     }
 
-    /// Stores the time since the step's start in `slot`.
+    /// Stores the time since the step's start in `slot`, at least 1 ns (0 is "not yet" for
+    /// a member waiting on `after_held_done`).
     fn mark(&self, slot: &std::sync::atomic::AtomicU64) {
-        slot.store(self.t0.elapsed().as_nanos() as u64, Ordering::SeqCst);
+        slot.store(
+            (self.t0.elapsed().as_nanos() as u64).max(1),
+            Ordering::SeqCst,
+        );
     }
 
     /// Stores the time since the step's start in `slot` if it is later than what is there.
@@ -2073,6 +2077,16 @@ struct SplitHelp {
 }
 
 impl SplitHelp {
+    /// A choice fixed to `on` from the next step on (tests).
+    #[cfg(test)]
+    fn fixed_to(on: bool) -> Self {
+        Self {
+            on,
+            lead: 0.0,
+            fixed: Some(on),
+        }
+    }
+
     /// Takes one split step: its work ended `work_minus_rest_s` after the other planes'
     /// sweep (negative: before), in a step of `total_s`.
     fn update(&mut self, work_minus_rest_s: f64, total_s: f64) {
@@ -2107,9 +2121,7 @@ struct MarkOnDrop<'a>(&'a SplitClock, &'a std::sync::atomic::AtomicU64);
 
 impl Drop for MarkOnDrop<'_> {
     fn drop(&mut self) {
-        // At least 1 ns: 0 is "not yet" for a member waiting on it.
-        let t = (self.0.t0.elapsed().as_nanos() as u64).max(1);
-        self.1.store(t, Ordering::SeqCst);
+        self.0.mark(self.1);
     }
 }
 
@@ -3034,11 +3046,7 @@ mod tests {
             let mut plain = Fluid::<T>::new(geom.clone(), config).unwrap();
             let mut split = Fluid::<T>::new(geom.clone(), config).unwrap();
             if let Some(on) = help {
-                split.split_help = SplitHelp {
-                    on,
-                    fixed: Some(on),
-                    ..SplitHelp::default()
-                };
+                split.split_help = SplitHelp::fixed_to(on);
             }
             // The force lives in the interior of the held span (its first and last plane
             // excluded), as the contract asks.
@@ -3204,11 +3212,7 @@ mod tests {
                 .flat_map(|h| cases.map(|c| (h, c)))
             {
                 let mut f = Fluid::<f64>::new(geom.clone(), config).unwrap();
-                f.split_help = SplitHelp {
-                    on: help,
-                    fixed: Some(help),
-                    ..SplitHelp::default()
-                };
+                f.split_help = SplitHelp::fixed_to(help);
                 f.enable_force_field();
                 let chunks = [f.chunks.len(), 2, 7][case];
                 assert!(at < chunks, "case {case}: chunk {at} of {chunks}");
