@@ -1886,6 +1886,11 @@ impl<T: Real> CapsuleInTube<T> {
     fn step_at_this_level(&mut self) -> Result<(), CapsuleError> {
         let t0 = std::time::Instant::now();
         let force = self.forcing.force();
+        // A checking step screens the fluid inside its sweep (`Fluid::screen_next_step`;
+        // the check below reads the verdict instead of a pass of its own).
+        if self.is_check_step(self.steps + 1) {
+            self.fluid.screen_next_step();
+        }
         // The held planes: the support of X^n (where the field is non-zero and the markers
         // read the fluid), plus one plane on each side (a node's populations come from at
         // most one plane away).
@@ -2030,13 +2035,16 @@ impl<T: Real> CapsuleInTube<T> {
             self.update_indicator()?;
             self.times.indicator += t.elapsed().as_secs_f64();
         }
-        if self
-            .steps
-            .is_multiple_of(self.params.check_interval.max(1) as u64)
-        {
-            self.check()?;
+        if self.is_check_step(self.steps) {
+            let screened = self.fluid.take_screen() == Some(true);
+            self.check_with(screened)?;
         }
         Ok(())
+    }
+
+    /// Whether step number `step` (counted from 1) ends with the divergence checks.
+    fn is_check_step(&self, step: u64) -> bool {
+        step.is_multiple_of(self.params.check_interval.max(1) as u64)
     }
 
     /// Whether steps are split (`Fluid::step_overlapped`): overlap on and an integrator that
@@ -2065,9 +2073,22 @@ impl<T: Real> CapsuleInTube<T> {
     /// Divergence checks: fluid (non-finite, lattice speed), markers outside the fluid,
     /// volume drift.
     pub fn check(&self) -> Result<(), CapsuleError> {
+        self.check_with(false)
+    }
+
+    /// [`CapsuleInTube::check`]; with `fluid_screened` the fluid's own check is left out:
+    /// the step's sweep screened the fluid it started from and found every node plainly
+    /// healthy (`Fluid::take_screen`), one step before the state [`CapsuleInTube::check`]
+    /// would test. A step whose screen failed (or did not run) gets the full check of the
+    /// fluid as it is now, which decides and words the error.
+    fn check_with(&self, fluid_screened: bool) -> Result<(), CapsuleError> {
         let (step, gamma_t) = (self.steps, self.gamma_t());
         let out = markers_outside(&self.positions, &self.geom);
-        if let Err(e) = self.fluid.check_divergence(self.forcing.force()) {
+        let fluid = match fluid_screened {
+            true => Ok(()),
+            false => self.fluid.check_divergence(self.forcing.force()),
+        };
+        if let Err(e) = fluid {
             // A fluid blow-up next to a capsule that touches the wall is a contact problem,
             // not a Mach-number one: say which.
             if out.count > 0 || out.min_clearance < 1.0 {

@@ -100,7 +100,21 @@ pub fn collide_chunk_velocity<T: Real, const W: usize>(
     wm: &[T; W],
     axial: bool,
 ) -> [[T; W]; 3] {
+    collide_chunk_moments(g, force, wp, wm, axial).0
+}
+
+/// [`collide_chunk_velocity`], also returning the density ρ = 1 + Σ g_i of each lane's
+/// collision (the divergence screen fused into the sweep reads both). The same arithmetic.
+#[inline(always)]
+pub fn collide_chunk_moments<T: Real, const W: usize>(
+    g: &mut [[T; W]; Q],
+    force: &[[T; W]; 3],
+    wp: &[T; W],
+    wm: &[T; W],
+    axial: bool,
+) -> ([[T; W]; 3], [T; W]) {
     let mut u_out = [[T::ZERO; W]; 3];
+    let mut rho_out = [T::ZERO; W];
     let c = |x: f64| T::from_f64(x);
     let (w0, w1, w2) = (c(1.0 / 3.0), c(1.0 / 18.0), c(1.0 / 36.0));
     let (half, three, nine_half, three_half, nine) = (c(0.5), c(3.0), c(4.5), c(1.5), c(9.0));
@@ -121,6 +135,7 @@ pub fn collide_chunk_velocity<T: Real, const W: usize>(
         let jz = (dif[2] + dif[5]) - (dif[6] - dif[7]) - dif[8];
         let (fx, fy, fz) = (force[0][l], force[1][l], force[2][l]);
         let rho = T::ONE + drho;
+        rho_out[l] = rho;
         let inv_rho = T::ONE / rho;
         let (ux, uy) = if axial {
             (jx * inv_rho, jy * inv_rho)
@@ -202,7 +217,7 @@ pub fn collide_chunk_velocity<T: Real, const W: usize>(
             pair!(8, c2, uy - uz, fy - fz);
         }
     }
-    u_out
+    (u_out, rho_out)
 }
 
 /// Density deviation δρ, momentum j = Σ c_i g_i of one node's populations.

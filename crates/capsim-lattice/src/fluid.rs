@@ -5,7 +5,8 @@ use crate::d3q19::{mirror_y, opposite, C, Q, W};
 use crate::geometry::{Geometry, RowSpan, WallRule};
 use crate::kernel::{
     sweep_rows, wall_pass, AxialForce, BoxDims, CompactEntry, FieldForce, FieldForceVelocity,
-    FieldRelax, SimdLevel, SyncPtr, UniformForce, UniformRelax, WallEntry, WallUpdate,
+    FieldRelax, ScreenFlag, Screened, SimdLevel, SyncPtr, UniformForce, UniformRelax, WallEntry,
+    WallUpdate,
 };
 use crate::real::Real;
 use rayon::prelude::*;
@@ -195,6 +196,12 @@ pub struct Fluid<T: Real> {
     simd: SimdLevel,
     steps: u64,
     timing: Option<StepTimings>,
+    /// The divergence screen fused into the next step's sweep ([`Fluid::screen_next_step`]):
+    /// requested, its verdict while the sweep runs, and the verdict of the last screened
+    /// step until [`Fluid::take_screen`].
+    screen_pending: bool,
+    screen_flag: ScreenFlag,
+    screen_result: Option<bool>,
 }
 
 /// The dynamic state of a [`Fluid`]: everything that a restart needs beyond the geometry
@@ -332,6 +339,11 @@ impl<T: Real> Fluid<T> {
             team: TeamClaims::default(),
             team_rest: TeamClaims::default(),
             split_help: SplitHelp::default(),
+            screen_pending: false,
+            screen_flag: ScreenFlag {
+                healthy: AtomicBool::new(true),
+            },
+            screen_result: None,
             split,
             link_lag,
             simd: SimdLevel::detect(),
@@ -545,6 +557,37 @@ impl<T: Real> Fluid<T> {
         }
         self.odd = !self.odd;
         self.steps += 1;
+        self.finish_screen();
+    }
+
+    /// Screen the populations the next step reads (the fluid as it is now) inside that
+    /// step's sweep, for [`Fluid::take_screen`]: the test of [`Fluid::screen_healthy`] on
+    /// every fluid node, done on each chunk of nodes while its 19 populations are in
+    /// registers for the collision, so it costs no pass over the populations of its own
+    /// (a separate screen reads all of them: 1.6 ms at d0 = 32 on two threads, a coupled
+    /// step's 2.5). The step's values are the same bit for bit.
+    ///
+    /// The verdict is about the fluid *before* that step: a field the screen accepts is
+    /// one that [`Fluid::check`] accepts (the argument of [`Fluid::check_divergence`]), a
+    /// field it rejects may still be healthy (within 0.1 % of the speed limit, or a
+    /// density outside (0.5, 2)), so a rejection is for [`Fluid::check`] to decide.
+    pub fn screen_next_step(&mut self) {
+        self.screen_pending = true;
+        self.screen_flag.healthy.store(true, Ordering::Relaxed);
+    }
+
+    /// The verdict of the last step screened since [`Fluid::screen_next_step`] (true: every
+    /// fluid node was plainly healthy before that step), once; `None` if no step was
+    /// screened since the last call.
+    pub fn take_screen(&mut self) -> Option<bool> {
+        self.screen_result.take()
+    }
+
+    /// Record a screened step's verdict (called once the step's sweeps are over).
+    fn finish_screen(&mut self) {
+        if std::mem::take(&mut self.screen_pending) {
+            self.screen_result = Some(self.screen_flag.healthy.load(Ordering::Relaxed));
+        }
     }
 
     /// One time step split in two, with work in between and beside (the immersed
@@ -757,6 +800,7 @@ impl<T: Real> Fluid<T> {
         if let Err(panic) = run {
             std::panic::resume_unwind(panic);
         }
+        self.finish_screen();
         let t3 = std::time::Instant::now();
         let at = |a: &std::sync::atomic::AtomicU64| a.load(Ordering::SeqCst) as f64 * 1e-9;
         let (held_s, after_s, work_end_s, rest_end_s) = (
@@ -813,6 +857,7 @@ impl<T: Real> Fluid<T> {
         let t3 = std::time::Instant::now();
         work.concurrent(self, field.as_mut());
         self.force_field = field;
+        self.finish_screen();
         let t4 = std::time::Instant::now();
         let times = OverlapTimes {
             held_s: (t1 - t0).as_secs_f64(),
@@ -924,6 +969,7 @@ impl<T: Real> Fluid<T> {
             lag: self.link_lag,
             // One thread: nothing else competes for the memory bandwidth.
             prefetch_inputs: self.config.threads == 1,
+            screen: self.screen_pending.then_some(&self.screen_flag),
         }
     }
 
@@ -1167,7 +1213,6 @@ impl<T: Real> Fluid<T> {
         let geom = &self.geom;
         let slot = geom.box_nodes();
         let (f, odd, simd) = (&self.f[..], self.odd, self.simd);
-        let lim = DIVERGENCE_SPEED * (1.0 - SCREEN_MARGIN);
         let field = self
             .force_field
             .as_ref()
@@ -1191,7 +1236,7 @@ impl<T: Real> Fluid<T> {
                 row.x1 - row.x0,
                 field,
                 force,
-                lim * lim,
+                SCREEN_LIM2,
             )
         };
         match &self.pool {
@@ -1204,6 +1249,10 @@ impl<T: Real> Fluid<T> {
 /// Relative margin below [`DIVERGENCE_SPEED`] under which [`Fluid::screen_healthy`] accepts a
 /// node without the exact check.
 const SCREEN_MARGIN: f64 = 1e-3;
+
+/// The screen's squared speed limit, (0.999 · [`DIVERGENCE_SPEED`])².
+pub(crate) const SCREEN_LIM2: f64 =
+    DIVERGENCE_SPEED * (1.0 - SCREEN_MARGIN) * (DIVERGENCE_SPEED * (1.0 - SCREEN_MARGIN));
 
 /// Nodes per block of the screen (one AVX-512 register of f32).
 const SCREEN_BLOCK: usize = 16;
@@ -2168,6 +2217,10 @@ impl Drop for PoisonOnUnwind<'_> {
 /// others, with nothing left to claim) cannot deadlock the sweep; the values are those of
 /// any other order (module `kernel`: each population location is read and written by one
 /// node per step, and wall links commute).
+///
+/// Aligned to 128 bytes (the pair of lines the adjacent-line prefetcher fetches together):
+/// its atomics, which the members of a sweep write, share no line with the fluid's other
+/// fields (nor with the split step's other team).
 #[derive(Debug)]
 struct TeamClaims {
     ends: std::sync::atomic::AtomicU64,
@@ -2495,6 +2548,8 @@ struct StepCtx<'a, T: Real> {
     /// Prefetch the inputs of the next row's wall links too (one thread; see
     /// `prefetch_entries`).
     prefetch_inputs: bool,
+    /// Screen every node swept ([`Fluid::screen_next_step`]) into this verdict.
+    screen: Option<&'a ScreenFlag>,
 }
 
 impl<T: Real> StepCtx<'_, T> {
@@ -2519,6 +2574,16 @@ impl<T: Real> StepCtx<'_, T> {
     /// past the periodic seam after the stream), else the pass after the part's chunks
     /// ([`StepCtx::untaken_boundaries`]).
     fn sweep_chunk(&self, k: usize) {
+        // The screened copy apart, so that the step without it keeps its own code.
+        match self.screen {
+            None => self.sweep_chunk_as::<false>(k),
+            Some(_) => self.sweep_chunk_as::<true>(k),
+        }
+    }
+
+    /// [`StepCtx::sweep_chunk`], with the kernels' screened copies if `SCREEN`.
+    #[inline(never)]
+    fn sweep_chunk_as<const SCREEN: bool>(&self, k: usize) {
         let planes = self.ring[k].clone();
         let nz = self.plane_links.len() - 1;
         let own = self.claims.start(self.ring, k, nz);
@@ -2549,6 +2614,19 @@ impl<T: Real> StepCtx<'_, T> {
             }
         };
         let (simd, ptr, dims, odd) = (self.simd, self.ptr, self.dims, self.odd);
+        // One sweep with force `fs` and rates `rl`, screened if this step is
+        // ([`Fluid::screen_next_step`]: a copy of each variant with the screen inside).
+        macro_rules! sweep {
+            ($fs:expr, $rl:expr) => {
+                match self.screen.filter(|_| SCREEN) {
+                    None => sweep_rows(simd, ptr, dims, rows, odd, &$fs, &$rl, &mut on_row),
+                    Some(flag) => {
+                        let screened = Screened { inner: &$fs, flag };
+                        sweep_rows(simd, ptr, dims, rows, odd, &screened, &$rl, &mut on_row)
+                    }
+                }
+            };
+        }
         // Seven monomorphized variants: a scene pays only for the fields it has.
         // SAFETY: rows of this box, concurrent calls belong to one step (module `kernel`).
         unsafe {
@@ -2556,18 +2634,18 @@ impl<T: Real> StepCtx<'_, T> {
                 // A tube's pressure gradient: the axial variant (x and y force terms left out).
                 (None, None, _) if self.uniform[0] == T::ZERO && self.uniform[1] == T::ZERO => {
                     let fs = AxialForce(self.uniform[2]);
-                    sweep_rows(simd, ptr, dims, rows, odd, &fs, &self.relax_u, &mut on_row)
+                    sweep!(fs, self.relax_u)
                 }
                 (None, None, _) => {
                     let fs = UniformForce(self.uniform);
-                    sweep_rows(simd, ptr, dims, rows, odd, &fs, &self.relax_u, &mut on_row)
+                    sweep!(fs, self.relax_u)
                 }
                 (Some(field), None, None) => {
                     let fs = FieldForce {
                         uniform: self.uniform,
                         field,
                     };
-                    sweep_rows(simd, ptr, dims, rows, odd, &fs, &self.relax_u, &mut on_row)
+                    sweep!(fs, self.relax_u)
                 }
                 (Some(field), None, Some(out)) => {
                     let force = FieldForce {
@@ -2576,7 +2654,7 @@ impl<T: Real> StepCtx<'_, T> {
                     };
                     let [x, y] = self.vel_box;
                     let fs = FieldForceVelocity { force, out, x, y };
-                    sweep_rows(simd, ptr, dims, rows, odd, &fs, &self.relax_u, &mut on_row)
+                    sweep!(fs, self.relax_u)
                 }
                 (None, Some(rf), _) => {
                     let fs = UniformForce(self.uniform);
@@ -2584,7 +2662,7 @@ impl<T: Real> StepCtx<'_, T> {
                         omega_plus: rf,
                         magic: self.magic,
                     };
-                    sweep_rows(simd, ptr, dims, rows, odd, &fs, &rl, &mut on_row)
+                    sweep!(fs, rl)
                 }
                 (Some(field), Some(rf), None) => {
                     let fs = FieldForce {
@@ -2595,7 +2673,7 @@ impl<T: Real> StepCtx<'_, T> {
                         omega_plus: rf,
                         magic: self.magic,
                     };
-                    sweep_rows(simd, ptr, dims, rows, odd, &fs, &rl, &mut on_row)
+                    sweep!(fs, rl)
                 }
                 (Some(field), Some(rf), Some(out)) => {
                     let force = FieldForce {
@@ -2608,7 +2686,7 @@ impl<T: Real> StepCtx<'_, T> {
                         omega_plus: rf,
                         magic: self.magic,
                     };
-                    sweep_rows(simd, ptr, dims, rows, odd, &fs, &rl, &mut on_row)
+                    sweep!(fs, rl)
                 }
             }
         }
@@ -3024,6 +3102,114 @@ mod tests {
         for threads in [1, 2] {
             run::<f32>(threads);
             run::<f64>(threads);
+        }
+    }
+
+    /// The screen fused into a step (`screen_next_step`, `take_screen`) gives the verdict of
+    /// the separate screen on the fluid the step starts from, in every case of
+    /// `divergence_screen_agrees_with_check` (healthy, a speed above the limit, inside the
+    /// screen's margin, just below it, a tiny density, huge populations that cancel, a NaN,
+    /// an infinity), with the force field on some planes and without it, in the plain and the
+    /// split step, one and two threads, f32 and f64; and the screened step's populations are
+    /// the unscreened step's bit for bit. A step that was not asked to screen reports nothing.
+    #[test]
+    fn the_screen_inside_a_step_is_the_separate_screen() {
+        struct NoWork;
+        impl<T: Real> Overlap<T> for NoWork {
+            fn after_held(&mut self, _: &Fluid<T>, _: Option<&[Vec<T>; 3]>) {}
+            fn concurrent(&mut self, _: &Fluid<T>, _: Option<&mut [Vec<T>; 3]>) {}
+        }
+        fn run<T: Real>(threads: usize, field: bool, split: bool, z0: usize) {
+            let geom = Geometry::tube(20.3, [0.31, 0.62], 12).unwrap();
+            let config = FluidConfig {
+                threads,
+                ..FluidConfig::default()
+            };
+            let body = [0.0, 0.0, 1e-5];
+            let (n, slot) = (geom.index(20, 21, z0), geom.box_nodes());
+            // The fixtures of `divergence_screen_agrees_with_check`, at plane z0.
+            let make = |peak: f64| {
+                let mut fluid = Fluid::<T>::new(geom.clone(), config).unwrap();
+                fluid.set_equilibrium(|x, y, z| {
+                    if (x, y, z) == (20, 21, z0) {
+                        [0.6 * peak, 0.0, 0.8 * peak]
+                    } else {
+                        [1e-3 * (0.1 * y as f64).sin(), 0.0, 2e-2]
+                    }
+                });
+                if field {
+                    local_force(&mut fluid, |z| (4..=6).contains(&z));
+                }
+                fluid
+            };
+            let mut cases = vec![
+                ("healthy", make(0.02), true),
+                ("fast", make(0.31), false),
+                ("inside the margin", make(0.2999), false),
+                ("below the margin", make(0.299), true),
+            ];
+            let mut thin = make(0.02);
+            let g0: Vec<f64> = (0..Q).map(|i| thin.f[i * slot + n].to_f64()).collect();
+            let drho: f64 = g0.iter().sum();
+            thin.f[n] = T::from_f64(g0[0] - drho - 1.0 + 1e-3);
+            thin.f[slot + n] = T::from_f64(g0[1] + 1e-2);
+            cases.push(("thin", thin, false));
+            let mut cancel = make(0.02);
+            cancel.f[n] = T::from_f64(cancel.f[n].to_f64() + 3.0);
+            cancel.f[slot + n] = T::from_f64(cancel.f[slot + n].to_f64() - 1.5);
+            cancel.f[2 * slot + n] = T::from_f64(cancel.f[2 * slot + n].to_f64() - 1.5);
+            cases.push(("cancel", cancel, false));
+            for bad in [f64::NAN, f64::INFINITY] {
+                let mut f = make(0.02);
+                f.f[3 * slot + n] = T::from_f64(bad);
+                cases.push(("non-finite", f, false));
+            }
+            let held = PlaneSpan { start: 3, len: 5 };
+            for (name, mut fluid, healthy) in cases {
+                let what = format!(
+                    "{name}, {} threads {threads} field {field} split {split}",
+                    T::NAME
+                );
+                // The second step starts from the other parity.
+                for step in 0..2 {
+                    let separate = fluid.screen_healthy(body);
+                    assert_eq!(
+                        separate,
+                        healthy || step > 0 && separate,
+                        "{what} step {step}"
+                    );
+                    let before = fluid.save_state();
+                    let advance = |f: &mut Fluid<T>| {
+                        if split {
+                            f.step_overlapped(body, held, &mut NoWork);
+                        } else {
+                            f.step(body);
+                        }
+                    };
+                    advance(&mut fluid);
+                    assert_eq!(fluid.take_screen(), None, "{what}: not asked");
+                    let plain = fluid.save_state();
+                    fluid.restore_state(&before).unwrap();
+                    fluid.screen_next_step();
+                    advance(&mut fluid);
+                    assert_eq!(fluid.take_screen(), Some(separate), "{what} step {step}");
+                    assert_eq!(fluid.take_screen(), None, "{what}: reported once");
+                    let bits = |v: &[T]| v.iter().map(|x| x.to_f64().to_bits()).collect::<Vec<_>>();
+                    assert!(bits(&fluid.f) == bits(&plain.f), "{what} step {step}");
+                    if step == 0 && !healthy {
+                        break;
+                    }
+                }
+            }
+        }
+        for threads in [1, 2] {
+            for (field, split) in [(false, false), (true, false), (true, true)] {
+                // In the held planes of the split step and in the others.
+                for z0 in [5, 10] {
+                    run::<f32>(threads, field, split, z0);
+                    run::<f64>(threads, field, split, z0);
+                }
+            }
         }
     }
 

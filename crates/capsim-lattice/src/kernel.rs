@@ -52,7 +52,7 @@
 //! (`Fluid::step_overlapped`): the planes around a capsule first, the others beside the
 //! coupling.
 
-use crate::collision::{collide_chunk_velocity, omega_minus};
+use crate::collision::{collide_chunk_moments, collide_chunk_velocity, omega_minus};
 use crate::d3q19::{opposite, C, Q};
 use crate::geometry::RowSpan;
 use crate::real::Real;
@@ -115,6 +115,93 @@ pub(crate) trait LaneForce<T: Real>: Sync {
         _u: &[[T; LANES]; 3],
     ) {
     }
+    /// True when the sweep hands every chunk's screen values to [`Self::screen`]
+    /// ([`Screened`]).
+    const SCREENS: bool = false;
+    /// Screen the first `lanes` nodes of a chunk: `g_max` the largest |g_i| of each node's
+    /// pre-collision population deviations, `rho` and `u` the density and velocity of its
+    /// collision. Only called when [`Self::SCREENS`].
+    #[inline(always)]
+    fn screen(&self, _g_max: &[T; LANES], _rho: &[T; LANES], _u: &[[T; LANES]; 3], _lanes: usize) {}
+}
+
+/// The divergence screen's verdict for one sweep: true until a screened node fails.
+pub(crate) struct ScreenFlag {
+    /// Cleared by a failing chunk (relaxed: only ever set false during a sweep, read after
+    /// the sweep's threads have joined).
+    pub healthy: std::sync::atomic::AtomicBool,
+}
+
+/// A force `inner` whose sweep also screens every node it collides (`Fluid::screen_next_step`:
+/// the divergence screen fused into the sweep, no pass of its own over the populations).
+/// Everything else is forwarded, so the sweep's values are `inner`'s bit for bit.
+///
+/// A node passes when |g_i| ≤ 1/2 for every population, 1/2 < ρ < 2 and
+/// |u|² ≤ (0.999 · `DIVERGENCE_SPEED`)², with ρ and u = (j + F/2)/ρ those of its collision
+/// in the lattice precision: the band of `Fluid::screen_healthy`, whose round-off argument
+/// holds for the collision's sums as well (sums of at most 19 terms of size ≤ 1/2, a
+/// division by ρ > 1/2). A NaN fails the density comparisons.
+pub(crate) struct Screened<'a, FS> {
+    pub inner: &'a FS,
+    pub flag: &'a ScreenFlag,
+}
+impl<T: Real, FS: LaneForce<T>> LaneForce<T> for Screened<'_, FS> {
+    const UNIFORM: bool = FS::UNIFORM;
+    const STORES_U: bool = FS::STORES_U;
+    const AXIAL: bool = FS::AXIAL;
+    const SCREENS: bool = true;
+    #[inline(always)]
+    fn fill(&self, node0: usize, lanes: usize, out: &mut [[T; LANES]; 3]) {
+        self.inner.fill(node0, lanes, out)
+    }
+    #[inline(always)]
+    unsafe fn store_u(
+        &self,
+        row: &RowSpan,
+        x: usize,
+        node0: usize,
+        lanes: usize,
+        u: &[[T; LANES]; 3],
+    ) {
+        self.inner.store_u(row, x, node0, lanes, u)
+    }
+    #[inline(always)]
+    fn screen(&self, g_max: &[T; LANES], rho: &[T; LANES], u: &[[T; LANES]; 3], lanes: usize) {
+        let c = |x: f64| T::from_f64(x);
+        let (half, two, lim2) = (c(0.5), c(2.0), c(crate::fluid::SCREEN_LIM2));
+        let mut ok = true;
+        for l in 0..LANES {
+            let usq = u[0][l] * u[0][l] + u[1][l] * u[1][l] + u[2][l] * u[2][l];
+            let inside = (g_max[l] <= half) & (rho[l] > half) & (rho[l] < two) & (usq <= lim2);
+            ok &= inside | (l >= lanes);
+        }
+        if !ok {
+            self.flag
+                .healthy
+                .store(false, std::sync::atomic::Ordering::Relaxed);
+        }
+    }
+}
+
+/// The largest |g_i| of each lane, as max(max g_i, −min g_i) (a NaN is passed over: it makes
+/// the density NaN, which the screen rejects).
+#[inline(always)]
+fn lane_max_abs<T: Real>(g: &[[T; LANES]; Q]) -> [T; LANES] {
+    let (mut hi, mut lo) = ([T::ZERO; LANES], [T::ZERO; LANES]);
+    for gi in g {
+        for l in 0..LANES {
+            hi[l] = if gi[l] > hi[l] { gi[l] } else { hi[l] };
+            lo[l] = if gi[l] < lo[l] { gi[l] } else { lo[l] };
+        }
+    }
+    std::array::from_fn(|l| {
+        let m = T::ZERO - lo[l];
+        if m > hi[l] {
+            m
+        } else {
+            hi[l]
+        }
+    })
 }
 
 /// Per-lane relaxation rates.
@@ -379,7 +466,14 @@ unsafe fn sweep_rows_body<T: Real, FS: LaneForce<T>, RS: LaneRelax<T>>(
             if !RS::UNIFORM {
                 rs.fill(n0 + x, LANES, &mut wp, &mut wm);
             }
-            let u = collide_chunk_velocity(&mut g, &force, &wp, &wm, FS::AXIAL);
+            let u = if FS::SCREENS {
+                let g_max = lane_max_abs(&g);
+                let (u, rho) = collide_chunk_moments(&mut g, &force, &wp, &wm, FS::AXIAL);
+                fs.screen(&g_max, &rho, &u, LANES);
+                u
+            } else {
+                collide_chunk_velocity(&mut g, &force, &wp, &wm, FS::AXIAL)
+            };
             if FS::STORES_U {
                 fs.store_u(row, x, n0 + x, LANES, &u);
             }
@@ -411,7 +505,14 @@ unsafe fn sweep_rows_body<T: Real, FS: LaneForce<T>, RS: LaneRelax<T>>(
                 wm = [T::ONE; LANES];
                 rs.fill(n0 + x, lanes, &mut wp, &mut wm);
             }
-            let u = collide_chunk_velocity(&mut g, &force, &wp, &wm, FS::AXIAL);
+            let u = if FS::SCREENS {
+                let g_max = lane_max_abs(&g);
+                let (u, rho) = collide_chunk_moments(&mut g, &force, &wp, &wm, FS::AXIAL);
+                fs.screen(&g_max, &rho, &u, lanes);
+                u
+            } else {
+                collide_chunk_velocity(&mut g, &force, &wp, &wm, FS::AXIAL)
+            };
             if FS::STORES_U {
                 fs.store_u(row, x, n0 + x, lanes, &u);
             }
