@@ -329,16 +329,22 @@ fn drive<T: Real>(scene: &Scene, plan: &Plan, origin: &str, out: &Path) -> Resul
         let to_output = plan.output_steps - step % plan.output_steps;
         let to_check = plan.check_steps - step % plan.check_steps;
         let chunk = to_output.min(to_check).min(plan.steps - step);
+        let output = (step + chunk).is_multiple_of(plan.output_steps) || step + chunk == plan.steps;
         // The inner loop: no allocation, no I/O; one visit of the thread pool per chunk.
+        // A chunk that ends with a check screens the fluid inside its last step's sweep
+        // (`Fluid::screen_next_step`) instead of a pass of its own after it.
         let pool = fluid.thread_pool();
         capsim_lattice::run_awake(pool.as_deref(), || {
-            for _ in 0..chunk {
+            for k in 0..chunk {
+                if k + 1 == chunk && !output {
+                    fluid.screen_next_step();
+                }
                 fluid.step(forcing.force());
                 forcing.advance(1.0);
             }
         });
         step += chunk;
-        if step.is_multiple_of(plan.output_steps) || step == plan.steps {
+        if output {
             last = sample(&fluid, &forcing, &mut csv, &mut fit)?;
             if progress {
                 let el = start.elapsed().as_secs_f64();
@@ -348,7 +354,9 @@ fn drive<T: Real>(scene: &Scene, plan: &Plan, origin: &str, out: &Path) -> Resul
                     plan.steps, last.gamma_t, last.u_center_over_vmax, last.flow_rate_over_steady, el, eta
                 );
             }
-        } else {
+        } else if fluid.take_screen() != Some(true) {
+            // The screen saw a node outside its band one step ago: the exact check decides
+            // on the fluid now, and words the error.
             fluid
                 .check(forcing.force())
                 .with_context(|| format!("at γ̇m t = {:.4}", u.steps_to_gamma_t(step as f64)))?;
