@@ -12,8 +12,8 @@
 //!    ([`MarkerVelocity::PostStream`]); with [`MarkerVelocity::Collision`] the velocity the
 //!    step's collision used, u^n = (j + F/2)/ρ, which the sweep stores in the box of the
 //!    markers' kernel support;
-//! 3. volume correction (Freund 2007 style, `Membrane::correct_volume`), keeping
-//!    |V − V0|/V0 at round-off;
+//! 3. volume correction (Freund 2007 style, `Membrane::correct_volume_recentred_linear`),
+//!    keeping |V − V0|/V0 within [`VOLUME_TOLERANCE`] (1e-9);
 //! 4. membrane forces at X^{n+1} (elastic + bending);
 //! 5. clear the previous spread, spread the new forces;
 //! 6. only for λ ≠ 1: the inside/outside indicator and the local relaxation rate
@@ -623,6 +623,14 @@ fn couple_on_this_thread<T: Real>(
     forces_and_spread(state, field, membrane, geom, ibm, repulsion, times)
 }
 
+/// The relative volume error the coupled step's volume correction leaves at most
+/// (`Membrane::correct_volume_recentred_linear`: one linear step, the exact correction where
+/// that misses). Issue 3 asks for 1e-5; the exact correction alone gives round-off (1e-14)
+/// at one more pass over the triangles per step. Measured (session 22, docs/accuracy.md):
+/// the default scene's volume error at most 9.3e-10 (3.6e-9 with the linear step alone),
+/// T* 9.43873427 against 9.43873422, the volume phase at d0 = 32 0.06–0.07 ms against 0.10.
+pub const VOLUME_TOLERANCE: f64 = 1e-9;
+
 /// Phases 3–5 (volume correction, membrane forces, spreading) after the markers moved.
 /// Returns the centroid the volume correction restores (see [`couple_after_fluid_step`]).
 fn forces_and_spread<T: Real>(
@@ -635,7 +643,11 @@ fn forces_and_spread<T: Real>(
     times: &mut PhaseTimes,
 ) -> Result<Vec3, CapsuleError> {
     let t1 = std::time::Instant::now();
-    let centroid = membrane.correct_volume_recentred(state.positions, state.workspace)?;
+    let centroid = membrane.correct_volume_recentred_linear(
+        state.positions,
+        state.workspace,
+        VOLUME_TOLERANCE,
+    )?;
     let t2 = std::time::Instant::now();
     // A half domain spreads the moving markers' forces only: the elements touching them.
     match state.mirror.as_deref().and_then(|m| m.elements.as_ref()) {

@@ -13,8 +13,8 @@ use crate::geometry::{area, centroid, moments, Moments};
 use crate::mesh::Mesh;
 use crate::vec3::Vec3;
 use crate::volume::{
-    correct_volume, correct_volume_recentred, volume_penalty_energy, volume_penalty_forces_over,
-    VolumeCorrection,
+    correct_volume, correct_volume_recentred, correct_volume_recentred_linear,
+    volume_penalty_energy, volume_penalty_forces_over, VolumeCorrection,
 };
 use serde::{Deserialize, Serialize};
 
@@ -286,6 +286,25 @@ impl Membrane {
             &mut workspace.gradient,
             &self.mesh.triangles,
             self.v0,
+        )
+    }
+
+    /// [`Membrane::correct_volume_recentred`] by one linear step where that leaves the volume
+    /// within `tolerance` of V0 (relative), see
+    /// [`crate::volume::correct_volume_recentred_linear`].
+    pub fn correct_volume_recentred_linear(
+        &self,
+        positions: &mut [Vec3],
+        workspace: &mut Workspace,
+        tolerance: f64,
+    ) -> Result<Vec3, MembraneError> {
+        self.mesh.check_len("positions", positions.len())?;
+        correct_volume_recentred_linear(
+            positions,
+            &mut workspace.gradient,
+            &self.mesh.triangles,
+            self.v0,
+            tolerance,
         )
     }
 

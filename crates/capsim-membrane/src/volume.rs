@@ -211,6 +211,69 @@ pub fn correct_volume_recentred(
     correct(positions, gradient, triangles, v0, true, false, true).map(|(_, c)| c)
 }
 
+/// [`correct_volume_recentred`] by one linear step when that is enough: α = (V0 − V)/Σ|g_n|²
+/// (the cubic's root to first order: dV/dα = Σ g_n · ∂V/∂x_n = Σ |g_n|² at α = 0), which
+/// saves the pass over the triangles that sums the cubic's coefficients. The recentring's
+/// own pass measures the volume after the step; if it is off V0 by more than `tolerance`
+/// (relative), the exact correction follows from there, so the result is always within
+/// `tolerance` of V0 (or within 1e-12 where the fallback ran). The centroid is restored to
+/// the one before, as by [`correct_volume_recentred`], and returned.
+///
+/// The linear step's error is the cubic's α² term: for a drift δ = V/V0 − 1 it is about
+/// δ · (the displacement α|g| over the capsule's radius) ≈ δ²/3 relative, so a capsule step
+/// with δ ≈ 1e-5 leaves ≈ 3e-11, which the next step starts from (it does not accumulate).
+pub fn correct_volume_recentred_linear(
+    positions: &mut [Vec3],
+    gradient: &mut [Vec3],
+    triangles: &[[usize; 3]],
+    v0: f64,
+    tolerance: f64,
+) -> Result<Vec3, MembraneError> {
+    if gradient.len() != positions.len() {
+        return Err(MembraneError::LengthMismatch {
+            what: "gradient scratch",
+            expected: positions.len(),
+            got: gradient.len(),
+        });
+    }
+    if !(v0.is_finite() && v0 > 0.0) {
+        return Err(MembraneError::InvalidParameter {
+            name: "v0",
+            value: v0,
+            range: "(0, inf)",
+        });
+    }
+    if !(tolerance.is_finite() && tolerance > 0.0) {
+        return Err(MembraneError::InvalidParameter {
+            name: "tolerance",
+            value: tolerance,
+            range: "(0, inf)",
+        });
+    }
+    let lanes = true;
+    let (v_before, c_before) = volume_centroid_gradient(gradient, positions, triangles, lanes);
+    if v_before.is_nan() || v_before <= 0.0 {
+        return Err(MembraneError::NonPositiveVolume { volume: v_before });
+    }
+    let gg: f64 = gradient.iter().map(|g| g.dot(*g)).sum();
+    let alpha = (v0 - v_before) / gg;
+    if alpha.is_finite() {
+        for (x, g) in positions.iter_mut().zip(gradient.iter()) {
+            *x += *g * alpha;
+        }
+    }
+    let (v_mid, c_mid) = volume_centroid_with(positions, triangles, lanes);
+    let mut shift = c_before - c_mid;
+    if !(alpha.is_finite() && (v_mid / v0 - 1.0).abs() <= tolerance) {
+        // The exact correction from here; its recentring restores c_mid, the shift then
+        // c_before.
+        let c_exact = correct(positions, gradient, triangles, v0, true, false, lanes)?.1;
+        shift = c_before - c_exact;
+    }
+    positions.iter_mut().for_each(|x| *x += shift);
+    Ok(c_before)
+}
+
 /// The correction of [`correct_volume`]; the report (`Some`) only with `report`, and the
 /// centroid before the correction (the one the recentring restores). With `lanes`, the
 /// triangle passes run four triangles at a time in AVX2 where the CPU has it (the same
@@ -375,6 +438,69 @@ mod tests {
         assert!((c - before).norm() < 1e-13, "{:e}", (c - before).norm());
         let after = crate::geometry::centroid(&b, &m.triangles);
         assert!((after - c).norm() < 1e-13, "{:e}", (after - c).norm());
+    }
+
+    /// The linear correction: a small drift (δ = 1e-5, a capsule step's size) is corrected in
+    /// one linear step to the predicted δ²-sized residual, far inside the tolerance, with the
+    /// centroid kept; the positions are the exact correction's to O(δ²) of the radius. A large
+    /// drift (δ = 1e-2), whose linear step misses the tolerance, falls back to the exact
+    /// correction: V0 to round-off and the centroid kept. A bad tolerance is refused by name.
+    #[test]
+    fn linear_correction_meets_its_tolerance_and_keeps_the_centroid() {
+        let m = Mesh::icosphere(4, 16.0).unwrap();
+        let v0 = volume(&m.reference, &m.triangles);
+        let shape = |delta: f64| -> Vec<Vec3> {
+            // An ellipsoid of the volume (1 + δ) V0, off the origin, with a rough surface.
+            let s = (1.0 + delta).cbrt();
+            let mut x: Vec<Vec3> = m
+                .reference
+                .iter()
+                .map(|&p| {
+                    Vec3::new(1.3 * s * p.x, s * p.y / 1.3, s * p.z) + Vec3::new(18.0, 40.0, 81.7)
+                })
+                .collect();
+            crate::rng::perturb(&mut x, 0.3, 7);
+            let v = volume(&x, &m.triangles);
+            // Scale about the centroid to the drift asked for exactly.
+            let c = crate::geometry::centroid(&x, &m.triangles);
+            let k = ((1.0 + delta) * v0 / v).cbrt();
+            x.iter().map(|&p| c + (p - c) * k).collect()
+        };
+        let mut g = vec![Vec3::ZERO; m.reference.len()];
+        for (delta, tol) in [(1e-5, 1e-9), (-1e-5, 1e-9), (1e-2, 1e-9)] {
+            let x = shape(delta);
+            let before = crate::geometry::centroid(&x, &m.triangles);
+            let mut exact = x.clone();
+            correct_volume_recentred(&mut exact, &mut g, &m.triangles, v0).unwrap();
+            let mut lin = x.clone();
+            let c =
+                correct_volume_recentred_linear(&mut lin, &mut g, &m.triangles, v0, tol).unwrap();
+            let err = (volume(&lin, &m.triangles) / v0 - 1.0).abs();
+            let after = crate::geometry::centroid(&lin, &m.triangles);
+            assert!(
+                (c - before).norm() < 1e-12 && (after - before).norm() < 1e-12,
+                "{delta}"
+            );
+            let apart = lin
+                .iter()
+                .zip(&exact)
+                .map(|(p, q)| (*p - *q).norm())
+                .fold(0.0, f64::max);
+            if delta.abs() < 1e-4 {
+                // The cubic's α² term: about δ²/3 of V0, and as much of the radius.
+                assert!(err < delta * delta && err > 1e-14, "δ = {delta}: {err:e}");
+                assert!(apart < 16.0 * delta * delta, "δ = {delta}: {apart:e}");
+            } else {
+                // Two normal steps (the linear one, then the exact one) instead of one: the
+                // same volume, the nodes apart by the first step's α² term.
+                assert!(err < 1e-12, "δ = {delta}, the fallback: {err:e}");
+                assert!(apart < 16.0 * delta * delta, "δ = {delta}: {apart:e}");
+            }
+        }
+        let e = correct_volume_recentred_linear(&mut shape(0.0), &mut g, &m.triangles, v0, 0.0)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("tolerance"), "{e}");
     }
 
     /// The unreported correction moves the nodes as the reported one, bit for bit, with and
