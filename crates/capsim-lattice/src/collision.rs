@@ -100,11 +100,12 @@ pub fn collide_chunk_velocity<T: Real, const W: usize>(
     wm: &[T; W],
     axial: bool,
 ) -> [[T; W]; 3] {
-    collide_chunk_moments(g, force, wp, wm, axial).0
+    collide_chunk_with::<T, W, false>(g, force, wp, wm, axial, &mut [T::ZERO; W])
 }
 
-/// [`collide_chunk_velocity`], also returning the density ρ = 1 + Σ g_i of each lane's
-/// collision (the divergence screen fused into the sweep reads both). The same arithmetic.
+/// [`collide_chunk_velocity`], also writing the density ρ = 1 + Σ g_i of each lane's
+/// collision into `rho` (the divergence screen fused into the sweep reads both). The same
+/// arithmetic.
 #[inline(always)]
 pub fn collide_chunk_moments<T: Real, const W: usize>(
     g: &mut [[T; W]; Q],
@@ -112,9 +113,25 @@ pub fn collide_chunk_moments<T: Real, const W: usize>(
     wp: &[T; W],
     wm: &[T; W],
     axial: bool,
-) -> ([[T; W]; 3], [T; W]) {
+    rho: &mut [T; W],
+) -> [[T; W]; 3] {
+    collide_chunk_with::<T, W, true>(g, force, wp, wm, axial, rho)
+}
+
+/// The body of [`collide_chunk_velocity`]; with `RHO` it also stores each lane's density in
+/// `rho_out` (a compile-time choice: the sweep without the screen has no store at all;
+/// session 22 measured the fluid step 5-8 % slower in one binary with a store that the
+/// optimizer was left to remove).
+#[inline(always)]
+fn collide_chunk_with<T: Real, const W: usize, const RHO: bool>(
+    g: &mut [[T; W]; Q],
+    force: &[[T; W]; 3],
+    wp: &[T; W],
+    wm: &[T; W],
+    axial: bool,
+    rho_out: &mut [T; W],
+) -> [[T; W]; 3] {
     let mut u_out = [[T::ZERO; W]; 3];
-    let mut rho_out = [T::ZERO; W];
     let c = |x: f64| T::from_f64(x);
     let (w0, w1, w2) = (c(1.0 / 3.0), c(1.0 / 18.0), c(1.0 / 36.0));
     let (half, three, nine_half, three_half, nine) = (c(0.5), c(3.0), c(4.5), c(1.5), c(9.0));
@@ -135,7 +152,9 @@ pub fn collide_chunk_moments<T: Real, const W: usize>(
         let jz = (dif[2] + dif[5]) - (dif[6] - dif[7]) - dif[8];
         let (fx, fy, fz) = (force[0][l], force[1][l], force[2][l]);
         let rho = T::ONE + drho;
-        rho_out[l] = rho;
+        if RHO {
+            rho_out[l] = rho;
+        }
         let inv_rho = T::ONE / rho;
         let (ux, uy) = if axial {
             (jx * inv_rho, jy * inv_rho)
@@ -217,7 +236,7 @@ pub fn collide_chunk_moments<T: Real, const W: usize>(
             pair!(8, c2, uy - uz, fy - fz);
         }
     }
-    (u_out, rho_out)
+    u_out
 }
 
 /// Density deviation δρ, momentum j = Σ c_i g_i of one node's populations.

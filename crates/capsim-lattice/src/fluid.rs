@@ -2574,16 +2574,6 @@ impl<T: Real> StepCtx<'_, T> {
     /// past the periodic seam after the stream), else the pass after the part's chunks
     /// ([`StepCtx::untaken_boundaries`]).
     fn sweep_chunk(&self, k: usize) {
-        // The screened copy apart, so that the step without it keeps its own code.
-        match self.screen {
-            None => self.sweep_chunk_as::<false>(k),
-            Some(_) => self.sweep_chunk_as::<true>(k),
-        }
-    }
-
-    /// [`StepCtx::sweep_chunk`], with the kernels' screened copies if `SCREEN`.
-    #[inline(never)]
-    fn sweep_chunk_as<const SCREEN: bool>(&self, k: usize) {
         let planes = self.ring[k].clone();
         let nz = self.plane_links.len() - 1;
         let own = self.claims.start(self.ring, k, nz);
@@ -2618,7 +2608,7 @@ impl<T: Real> StepCtx<'_, T> {
         // ([`Fluid::screen_next_step`]: a copy of each variant with the screen inside).
         macro_rules! sweep {
             ($fs:expr, $rl:expr) => {
-                match self.screen.filter(|_| SCREEN) {
+                match self.screen {
                     None => sweep_rows(simd, ptr, dims, rows, odd, &$fs, &$rl, &mut on_row),
                     Some(flag) => {
                         let screened = Screened { inner: &$fs, flag };

@@ -468,7 +468,8 @@ unsafe fn sweep_rows_body<T: Real, FS: LaneForce<T>, RS: LaneRelax<T>>(
             }
             let u = if FS::SCREENS {
                 let g_max = lane_max_abs(&g);
-                let (u, rho) = collide_chunk_moments(&mut g, &force, &wp, &wm, FS::AXIAL);
+                let mut rho = [T::ZERO; LANES];
+                let u = collide_chunk_moments(&mut g, &force, &wp, &wm, FS::AXIAL, &mut rho);
                 fs.screen(&g_max, &rho, &u, LANES);
                 u
             } else {
@@ -507,7 +508,8 @@ unsafe fn sweep_rows_body<T: Real, FS: LaneForce<T>, RS: LaneRelax<T>>(
             }
             let u = if FS::SCREENS {
                 let g_max = lane_max_abs(&g);
-                let (u, rho) = collide_chunk_moments(&mut g, &force, &wp, &wm, FS::AXIAL);
+                let mut rho = [T::ZERO; LANES];
+                let u = collide_chunk_moments(&mut g, &force, &wp, &wm, FS::AXIAL, &mut rho);
                 fs.screen(&g_max, &rho, &u, lanes);
                 u
             } else {
