@@ -183,6 +183,28 @@ impl<T: Real, FS: LaneForce<T>> LaneForce<T> for Screened<'_, FS> {
     }
 }
 
+/// The collision of one chunk (its velocity returned), and with [`LaneForce::SCREENS`] the
+/// screen of its first `lanes` nodes from the loads and the collision's density and velocity.
+#[inline(always)]
+fn collide_screened<T: Real, FS: LaneForce<T>>(
+    fs: &FS,
+    g: &mut [[T; LANES]; Q],
+    force: &[[T; LANES]; 3],
+    wp: &[T; LANES],
+    wm: &[T; LANES],
+    lanes: usize,
+) -> [[T; LANES]; 3] {
+    if FS::SCREENS {
+        let g_max = lane_max_abs(g);
+        let mut rho = [T::ZERO; LANES];
+        let u = collide_chunk_moments(g, force, wp, wm, FS::AXIAL, &mut rho);
+        fs.screen(&g_max, &rho, &u, lanes);
+        u
+    } else {
+        collide_chunk_velocity(g, force, wp, wm, FS::AXIAL)
+    }
+}
+
 /// The largest |g_i| of each lane, as max(max g_i, −min g_i) (a NaN is passed over: it makes
 /// the density NaN, which the screen rejects).
 #[inline(always)]
@@ -466,15 +488,7 @@ unsafe fn sweep_rows_body<T: Real, FS: LaneForce<T>, RS: LaneRelax<T>>(
             if !RS::UNIFORM {
                 rs.fill(n0 + x, LANES, &mut wp, &mut wm);
             }
-            let u = if FS::SCREENS {
-                let g_max = lane_max_abs(&g);
-                let mut rho = [T::ZERO; LANES];
-                let u = collide_chunk_moments(&mut g, &force, &wp, &wm, FS::AXIAL, &mut rho);
-                fs.screen(&g_max, &rho, &u, LANES);
-                u
-            } else {
-                collide_chunk_velocity(&mut g, &force, &wp, &wm, FS::AXIAL)
-            };
+            let u = collide_screened(fs, &mut g, &force, &wp, &wm, LANES);
             if FS::STORES_U {
                 fs.store_u(row, x, n0 + x, LANES, &u);
             }
@@ -506,15 +520,7 @@ unsafe fn sweep_rows_body<T: Real, FS: LaneForce<T>, RS: LaneRelax<T>>(
                 wm = [T::ONE; LANES];
                 rs.fill(n0 + x, lanes, &mut wp, &mut wm);
             }
-            let u = if FS::SCREENS {
-                let g_max = lane_max_abs(&g);
-                let mut rho = [T::ZERO; LANES];
-                let u = collide_chunk_moments(&mut g, &force, &wp, &wm, FS::AXIAL, &mut rho);
-                fs.screen(&g_max, &rho, &u, lanes);
-                u
-            } else {
-                collide_chunk_velocity(&mut g, &force, &wp, &wm, FS::AXIAL)
-            };
+            let u = collide_screened(fs, &mut g, &force, &wp, &wm, lanes);
             if FS::STORES_U {
                 fs.store_u(row, x, n0 + x, lanes, &u);
             }
