@@ -229,20 +229,6 @@ pub fn correct_volume_recentred_linear(
     v0: f64,
     tolerance: f64,
 ) -> Result<Vec3, MembraneError> {
-    if gradient.len() != positions.len() {
-        return Err(MembraneError::LengthMismatch {
-            what: "gradient scratch",
-            expected: positions.len(),
-            got: gradient.len(),
-        });
-    }
-    if !(v0.is_finite() && v0 > 0.0) {
-        return Err(MembraneError::InvalidParameter {
-            name: "v0",
-            value: v0,
-            range: "(0, inf)",
-        });
-    }
     if !(tolerance.is_finite() && tolerance > 0.0) {
         return Err(MembraneError::InvalidParameter {
             name: "tolerance",
@@ -251,10 +237,7 @@ pub fn correct_volume_recentred_linear(
         });
     }
     let lanes = true;
-    let (v_before, c_before) = volume_centroid_gradient(gradient, positions, triangles, lanes);
-    if v_before.is_nan() || v_before <= 0.0 {
-        return Err(MembraneError::NonPositiveVolume { volume: v_before });
-    }
+    let (v_before, c_before) = first_pass(positions, gradient, triangles, v0, lanes)?;
     let gg: f64 = gradient.iter().map(|g| g.dot(*g)).sum();
     let alpha = (v0 - v_before) / gg;
     if alpha.is_finite() {
@@ -274,19 +257,16 @@ pub fn correct_volume_recentred_linear(
     Ok(c_before)
 }
 
-/// The correction of [`correct_volume`]; the report (`Some`) only with `report`, and the
-/// centroid before the correction (the one the recentring restores). With `lanes`, the
-/// triangle passes run four triangles at a time in AVX2 where the CPU has it (the same
-/// positions bit for bit, see `tri4`; test `lane_passes_are_the_scalar_ones`).
-fn correct(
-    positions: &mut [Vec3],
+/// The checks and the first pass of every correction: the scratch's length, V0 > 0, then
+/// the volume, centroid and gradient ([`volume_centroid_gradient`]) of `positions`, which
+/// must enclose a positive volume.
+fn first_pass(
+    positions: &[Vec3],
     gradient: &mut [Vec3],
     triangles: &[[usize; 3]],
     v0: f64,
-    recentre: bool,
-    report: bool,
     lanes: bool,
-) -> Result<(Option<VolumeCorrection>, Vec3), MembraneError> {
+) -> Result<(f64, Vec3), MembraneError> {
     if gradient.len() != positions.len() {
         return Err(MembraneError::LengthMismatch {
             what: "gradient scratch",
@@ -301,10 +281,27 @@ fn correct(
             range: "(0, inf)",
         });
     }
-    let (v_before, c_before) = volume_centroid_gradient(gradient, positions, triangles, lanes);
-    if v_before.is_nan() || v_before <= 0.0 {
-        return Err(MembraneError::NonPositiveVolume { volume: v_before });
+    let (v, c) = volume_centroid_gradient(gradient, positions, triangles, lanes);
+    if v.is_nan() || v <= 0.0 {
+        return Err(MembraneError::NonPositiveVolume { volume: v });
     }
+    Ok((v, c))
+}
+
+/// The correction of [`correct_volume`]; the report (`Some`) only with `report`, and the
+/// centroid before the correction (the one the recentring restores). With `lanes`, the
+/// triangle passes run four triangles at a time in AVX2 where the CPU has it (the same
+/// positions bit for bit, see `tri4`; test `lane_passes_are_the_scalar_ones`).
+fn correct(
+    positions: &mut [Vec3],
+    gradient: &mut [Vec3],
+    triangles: &[[usize; 3]],
+    v0: f64,
+    recentre: bool,
+    report: bool,
+    lanes: bool,
+) -> Result<(Option<VolumeCorrection>, Vec3), MembraneError> {
+    let (v_before, c_before) = first_pass(positions, gradient, triangles, v0, lanes)?;
     let [c0, c1, c2, c3] = cubic_coefficients(positions, gradient, triangles, lanes);
     let target = 6.0 * v0;
     // Newton on the cubic. Stop when the polynomial residual is at round-off of the volume
