@@ -2096,9 +2096,10 @@ impl<T: Real> CapsuleInTube<T> {
     fn check_with(&self, fluid_screened: bool) -> Result<(), CapsuleError> {
         let (step, gamma_t) = (self.steps, self.gamma_t());
         let out = markers_outside(&self.positions, &self.geom);
-        let fluid = match fluid_screened {
-            true => Ok(()),
-            false => self.fluid.check_divergence(self.forcing.force()),
+        let fluid = if fluid_screened {
+            Ok(())
+        } else {
+            self.fluid.check_divergence(self.forcing.force())
         };
         if let Err(e) = fluid {
             // A fluid blow-up next to a capsule that touches the wall is a contact problem,

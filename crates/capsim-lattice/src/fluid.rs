@@ -2217,10 +2217,6 @@ impl Drop for PoisonOnUnwind<'_> {
 /// others, with nothing left to claim) cannot deadlock the sweep; the values are those of
 /// any other order (module `kernel`: each population location is read and written by one
 /// node per step, and wall links commute).
-///
-/// Aligned to 128 bytes (the pair of lines the adjacent-line prefetcher fetches together):
-/// its atomics, which the members of a sweep write, share no line with the fluid's other
-/// fields (nor with the split step's other team).
 #[derive(Debug)]
 struct TeamClaims {
     ends: std::sync::atomic::AtomicU64,
