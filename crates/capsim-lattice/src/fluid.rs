@@ -576,18 +576,19 @@ impl<T: Real> Fluid<T> {
         self.screen_flag.healthy.store(true, Ordering::Relaxed);
     }
 
-    /// The verdict of the last step screened since [`Fluid::screen_next_step`] (true: every
-    /// fluid node was plainly healthy before that step), once; `None` if no step was
-    /// screened since the last call.
+    /// The verdict of the last step if it was screened ([`Fluid::screen_next_step`]; true:
+    /// every fluid node was plainly healthy before that step), once; `None` if the last step
+    /// was not screened or the verdict was taken. A verdict never outlives its step, so a
+    /// caller cannot read an older step's.
     pub fn take_screen(&mut self) -> Option<bool> {
         self.screen_result.take()
     }
 
-    /// Record a screened step's verdict (called once the step's sweeps are over).
+    /// Record the step's verdict, or none for a step that was not screened (called once the
+    /// step's sweeps are over).
     fn finish_screen(&mut self) {
-        if std::mem::take(&mut self.screen_pending) {
-            self.screen_result = Some(self.screen_flag.healthy.load(Ordering::Relaxed));
-        }
+        self.screen_result = std::mem::take(&mut self.screen_pending)
+            .then(|| self.screen_flag.healthy.load(Ordering::Relaxed));
     }
 
     /// One time step split in two, with work in between and beside (the immersed
@@ -3180,6 +3181,17 @@ mod tests {
                     advance(&mut fluid);
                     assert_eq!(fluid.take_screen(), Some(separate), "{what} step {step}");
                     assert_eq!(fluid.take_screen(), None, "{what}: reported once");
+                    // A verdict not taken goes with the next step.
+                    let after = fluid.save_state();
+                    fluid.screen_next_step();
+                    advance(&mut fluid);
+                    advance(&mut fluid);
+                    assert_eq!(
+                        fluid.take_screen(),
+                        None,
+                        "{what}: the verdict of an older step"
+                    );
+                    fluid.restore_state(&after).unwrap();
                     let bits = |v: &[T]| v.iter().map(|x| x.to_f64().to_bits()).collect::<Vec<_>>();
                     assert!(bits(&fluid.f) == bits(&plain.f), "{what} step {step}");
                     if step == 0 && !healthy {
